@@ -1,0 +1,182 @@
+"""Typed, frozen configuration dataclasses: load from dicts/YAML, dump, dotted overrides.
+
+Every component owns a frozen ``@dataclass`` (``GPISConfig``, ``MPPIConfig``, ...) whose field
+defaults are the paper's Table II values. This module gives them a common, validated life cycle:
+
+>>> cfg = from_dict(GPISConfig, {"nu": 0.5})            # unknown keys raise ConfigError
+>>> cfg = apply_overrides(cfg, ["d_max=1000"])          # dotted paths reach nested configs
+>>> to_dict(cfg)                                         # plain JSON-able values
+
+A config validates itself in ``__post_init__`` (raise :class:`ConfigError` with the field name).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is invalid; the message names the field."""
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(name: str, tp: Any, value: Any) -> Any:
+    """Convert ``value`` to the annotated type ``tp`` (dataclass, tuple, Literal, Optional...)."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name}: expected a mapping for {tp.__name__}, got {value!r}")
+        return from_dict(tp, value, _prefix=name + ".")
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(f"{name}: {value!r} is not one of {list(args)}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(name, a, value)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(f"{name}: {value!r} does not match {tp}: {'; '.join(errors)}")
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name}: expected a sequence, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{name}[{i}]", args[0], v) for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"{name}: expected {len(args)} values, got {len(value)}")
+        return tuple(_coerce(f"{name}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name}: expected a mapping, got {value!r}")
+        return dict(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}: expected a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not (
+            isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+        ):
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true/false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def from_dict(cls: type[T], data: dict[str, Any], _prefix: str = "") -> T:
+    """Build ``cls`` from a plain mapping; unknown keys and bad types raise :class:`ConfigError`."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls} is not a dataclass")
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{_prefix or cls.__name__}: expected a mapping, got {data!r}")
+    hints = _field_types(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(
+            f"unknown parameter(s) {[_prefix + u for u in unknown]} for {cls.__name__}; "
+            f"known: {sorted(names)}"
+        )
+    kwargs = {k: _coerce(_prefix + k, hints[k], v) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        raise ConfigError(f"{_prefix}{e}") from None
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain nested dict (tuples become lists) suitable for JSON/YAML."""
+
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple | list):
+            return [conv(x) for x in v]
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        return v
+
+    return conv(cfg)
+
+
+def _parse_scalar(text: str) -> Any:
+    return yaml.safe_load(text)
+
+
+def apply_overrides(cfg: T, overrides: list[str] | dict[str, Any]) -> T:
+    """Return a copy of ``cfg`` with dotted overrides applied (``"mppi.horizon=25"``).
+
+    Values are parsed as YAML scalars/lists. Unknown paths raise :class:`ConfigError`.
+    """
+    if isinstance(overrides, dict):
+        items = list(overrides.items())
+    else:
+        items = []
+        for o in overrides:
+            if "=" not in o:
+                raise ConfigError(f"override {o!r} is not of the form key.path=value")
+            k, v = o.split("=", 1)
+            items.append((k.strip(), _parse_scalar(v)))
+    data = to_dict(cfg)
+    for path, value in items:
+        keys = path.split(".")
+        node = data
+        for i, k in enumerate(keys[:-1]):
+            if not isinstance(node, dict) or k not in node or not isinstance(node[k], dict):
+                raise ConfigError(f"unknown parameter {'.'.join(keys[: i + 1])!r} in {path!r}")
+            node = node[k]
+        if keys[-1] not in node:
+            raise ConfigError(f"unknown parameter {path!r}; known here: {sorted(node)}")
+        node[keys[-1]] = value
+    return from_dict(type(cfg), data)
+
+
+def load_yaml(cls: type[T], path: str | Path) -> T:
+    """Load ``cls`` from a YAML (or JSON) file."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"config file {path} does not exist")
+    with path.open() as f:
+        data = yaml.safe_load(f) if path.suffix in (".yaml", ".yml") else json.load(f)
+    return from_dict(cls, data or {})
+
+
+def dump_yaml(cfg: Any, path: str | Path) -> None:
+    with Path(path).open("w") as f:
+        yaml.safe_dump(to_dict(cfg), f, sort_keys=False)
+
+
+def check(cond: bool, message: str) -> None:
+    """Raise :class:`ConfigError` with ``message`` unless ``cond``; for ``__post_init__``."""
+    if not cond:
+        raise ConfigError(message)
