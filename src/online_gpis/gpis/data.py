@@ -1,0 +1,114 @@
+"""The GPIS's online data set: labelled points in R^3 with a capacity D_max.
+
+The paper (III.A.4) bounds the data set at ``D_max`` and removes "data whose label values are
+closest to the mean label value of the data set to preserve diversity". Here that rule is made
+deterministic:
+
+1. new points are appended (after validation, so a bad batch leaves the data unchanged);
+2. if the size exceeds ``capacity``, the mean label ``ybar`` of the *whole* set (old + new) is
+   computed once, and the ``size - capacity`` unpinned points with the smallest ``|y - ybar|``
+   are removed, ties broken by age (the older point goes first);
+3. pinned points (goal seeds, by default) are never removed.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def validate_points_labels(
+    points: torch.Tensor, labels: torch.Tensor, what: str = "update"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Check shapes (m, 3) / (m,), m >= 1, and finiteness; return float64 copies."""
+    points = torch.as_tensor(points)
+    labels = torch.as_tensor(labels)
+    if points.ndim != 2 or points.shape[-1] != 3:
+        raise ValueError(f"{what}: points must have shape (m, 3), got {tuple(points.shape)}")
+    if labels.ndim != 1:
+        raise ValueError(f"{what}: labels must have shape (m,), got {tuple(labels.shape)}")
+    if points.shape[0] != labels.shape[0]:
+        raise ValueError(
+            f"{what}: {points.shape[0]} points but {labels.shape[0]} labels (shapes must match)"
+        )
+    if points.shape[0] == 0:
+        raise ValueError(f"{what}: empty update (no points)")
+    if not torch.isfinite(points).all():
+        raise ValueError(f"{what}: points contain NaN or infinite values")
+    if not torch.isfinite(labels).all():
+        raise ValueError(f"{what}: labels contain NaN or infinite values")
+    return points.to(torch.float64), labels.to(torch.float64)
+
+
+class GPISData:
+    """Labelled points with capacity and the diversity-preserving removal rule.
+
+    Attributes:
+        points: (N, 3) float64.
+        labels: (N,) float64.
+        pinned: (N,) bool, points that removal never touches.
+        stamps: (N,) int64, insertion counter (age) used to break ties.
+    """
+
+    def __init__(self, capacity: int, device: torch.device | str = "cpu") -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity (D_max) must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.device = torch.device(device)
+        self.points = torch.zeros(0, 3, dtype=torch.float64, device=self.device)
+        self.labels = torch.zeros(0, dtype=torch.float64, device=self.device)
+        self.pinned = torch.zeros(0, dtype=torch.bool, device=self.device)
+        self.stamps = torch.zeros(0, dtype=torch.int64, device=self.device)
+        self._counter = 0
+        self.n_removed = 0
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def add(self, points: torch.Tensor, labels: torch.Tensor, pinned: bool = False) -> torch.Tensor:
+        """Append points (m, 3) with labels (m,); prune to capacity. Returns removed indices' count.
+
+        Raises ValueError (data unchanged) on empty, mismatched or non-finite input.
+        """
+        points, labels = validate_points_labels(points, labels)
+        m = points.shape[0]
+        n_pinned = int(self.pinned.sum()) + (m if pinned else 0)
+        if n_pinned > self.capacity:
+            raise ValueError(
+                f"update would pin {n_pinned} points, more than the capacity D_max={self.capacity}"
+            )
+        stamps = torch.arange(self._counter, self._counter + m, device=self.device)
+        self._counter += m
+        self.points = torch.cat([self.points, points.to(self.device)])
+        self.labels = torch.cat([self.labels, labels.to(self.device)])
+        self.pinned = torch.cat(
+            [self.pinned, torch.full((m,), pinned, dtype=torch.bool, device=self.device)]
+        )
+        self.stamps = torch.cat([self.stamps, stamps])
+        return self._prune()
+
+    def _prune(self) -> torch.Tensor:
+        excess = len(self) - self.capacity
+        if excess <= 0:
+            return torch.zeros(0, dtype=torch.int64, device=self.device)
+        ybar = self.labels.mean()
+        dev = (self.labels - ybar).abs()
+        # Order by (pinned last, |y - ybar| ascending, age ascending); the first `excess` go.
+        # Two stable sorts: by age first (already ascending), then by deviation.
+        dev = torch.where(self.pinned, torch.full_like(dev, float("inf")), dev)
+        order = torch.argsort(self.stamps, stable=True)
+        order = order[torch.argsort(dev[order], stable=True)]
+        remove = order[:excess]
+        keep = torch.ones(len(self), dtype=torch.bool, device=self.device)
+        keep[remove] = False
+        self.points, self.labels = self.points[keep], self.labels[keep]
+        self.pinned, self.stamps = self.pinned[keep], self.stamps[keep]
+        self.n_removed += excess
+        return remove
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {
+            "points": self.points.cpu(),
+            "labels": self.labels.cpu(),
+            "pinned": self.pinned.cpu(),
+            "stamps": self.stamps.cpu(),
+        }

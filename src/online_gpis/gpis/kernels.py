@@ -1,0 +1,75 @@
+"""Matern kernels with analytic input gradients, for the GPIS's own batched posterior code.
+
+GPyTorch's ``MaternKernel`` is used to *fit* the hyperparameters (see :mod:`online_gpis.gpis.model`);
+these functions evaluate the same kernel, fused with its gradient, on query chunks without autograd.
+
+With ``a = sqrt(2 nu) r / l`` and ``r = ||x - x'||``:
+
+* nu = 0.5: ``k = s2 exp(-a)``
+* nu = 1.5: ``k = s2 (1 + a) exp(-a)``
+* nu = 2.5: ``k = s2 (1 + a + a^2 / 3) exp(-a)``
+
+and ``dk/dx = -c(r) (x - x')`` with
+
+* nu = 0.5: ``c = s2 exp(-a) / (l r)`` (undefined at r = 0, where it is set to 0)
+* nu = 1.5: ``c = s2 (3 / l^2) exp(-a)``
+* nu = 2.5: ``c = s2 (5 / (3 l^2)) (1 + a) exp(-a)``
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+SUPPORTED_NU = (0.5, 1.5, 2.5)
+
+
+def check_nu(nu: float) -> float:
+    if nu not in SUPPORTED_NU:
+        raise ValueError(f"Matern nu must be one of {SUPPORTED_NU}, got {nu}")
+    return nu
+
+
+def sq_dist(x1: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+    """Squared distances (m, N) between x1 (m, 3) and x2 (N, 3).
+
+    Uses the matmul form, which is exact enough in float64 (errors ~1e-16 |x|^2); callers keep
+    float64 here because in float32 the form loses the small distances that matter at the surface.
+    """
+    d2 = (x1 * x1).sum(-1, keepdim=True) + (x2 * x2).sum(-1) - 2.0 * (x1 @ x2.T)
+    return d2.clamp_min_(0.0)
+
+
+def matern(
+    d2: torch.Tensor, nu: float, lengthscale: float, outputscale: float, grad: bool = False
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Kernel values k (same shape as d2) and, if ``grad``, the gradient coefficient c.
+
+    Args:
+        d2: squared distances, any shape.
+        nu: 0.5, 1.5 or 2.5.
+        lengthscale, outputscale: the kernel hyperparameters (l, s2).
+        grad: also return ``c`` with ``dk/dx = -c (x - x')``.
+    """
+    r = d2.sqrt()
+    a = r * (math.sqrt(2.0 * nu) / lengthscale)
+    e = torch.exp(-a)
+    if nu == 0.5:
+        k = e * outputscale
+        if not grad:
+            return k, None
+        c = torch.where(r > 0, e / (lengthscale * r.clamp_min(1e-300)), torch.zeros_like(r))
+        return k, c * outputscale
+    if nu == 1.5:
+        k = (1.0 + a) * e * outputscale
+        if not grad:
+            return k, None
+        return k, e * (3.0 * outputscale / lengthscale**2)
+    if nu == 2.5:
+        poly = 1.0 + a
+        k = (poly + a * a / 3.0) * e * outputscale
+        if not grad:
+            return k, None
+        return k, poly * e * (5.0 * outputscale / (3.0 * lengthscale**2))
+    raise ValueError(f"Matern nu must be one of {SUPPORTED_NU}, got {nu}")

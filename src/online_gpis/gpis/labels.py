@@ -1,0 +1,240 @@
+"""Label generation for the GPIS: dynamics-based labels (paper eqs. 2-3) and visual labels.
+
+Dynamics labels. For each state component i of an observed transition ``(X_t, u_t, X_t+1)`` with
+nominal prediction ``X^_t+1 = f(X_t, u_t)``::
+
+    Y^i   = min(gamma * d(X_t^i, X_t+1^i) / d(X_t^i, X^_t+1^i), 1)    -> label of X_t+1^i
+    Y^^i  = 2 Y^i - 1                                               -> label of X^delta_t+1^i
+    X^delta = X_t + delta (X^_t+1 - X_t)
+
+*Zero or tiny predicted displacement.* When ``d(X_t, X^_t+1) <= min_pred_disp`` the nominal model
+expected no motion, so the ratio says nothing about obstruction (0/0). Then the visited point is
+labelled 1 (it was reached) and *no* predicted point is produced for that component (it would
+coincide with X_t and carry no information). ``LabelledPoints.keep_pred`` marks which predicted
+points exist.
+
+Visual labels (III.A.2). A component is *visible* iff it projects inside the image in front of the
+camera with depth ``z < D(u, v)``; visible components get label 1. A component within ``r_c`` of
+the point cloud P is *in contact* and gets label 0 (contact takes precedence over visibility). The
+dynamics predictions of visible, non-contact components are dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class LabelledPoints:
+    """Points and labels produced from one transition.
+
+    Attributes:
+        visited: (n, 3) the observed next positions X_t+1.
+        visited_labels: (n,) labels Y in [0, 1].
+        pred: (n, 3) the interpolated predictions X^delta_t+1.
+        pred_labels: (n,) labels 2Y - 1 in [-1, 1].
+        keep_pred: (n,) bool, which predicted points are to be added.
+    """
+
+    visited: torch.Tensor
+    visited_labels: torch.Tensor
+    pred: torch.Tensor
+    pred_labels: torch.Tensor
+    keep_pred: torch.Tensor
+
+    def points_and_labels(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Concatenate the visited points and the kept predicted points: (m, 3), (m,)."""
+        pts = torch.cat([self.visited, self.pred[self.keep_pred]])
+        lab = torch.cat([self.visited_labels, self.pred_labels[self.keep_pred]])
+        return pts, lab
+
+
+def _check_components(name: str, x: torch.Tensor) -> torch.Tensor:
+    x = torch.as_tensor(x, dtype=torch.float64)
+    if x.ndim != 2 or x.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape (n, 3), got {tuple(x.shape)}")
+    if not torch.isfinite(x).all():
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return x
+
+
+def dynamics_labels(
+    x_t: torch.Tensor,
+    x_next: torch.Tensor,
+    x_pred: torch.Tensor,
+    gamma: float = 1.0,
+    delta: float = 1.0,
+    min_pred_disp: float = 1e-6,
+) -> LabelledPoints:
+    """Eqs. (2)-(3) per component, with Euclidean d_x.
+
+    Args:
+        x_t: (n, 3) component positions at t.
+        x_next: (n, 3) observed positions at t + 1.
+        x_pred: (n, 3) nominal prediction f(X_t, u_t) at t + 1.
+        gamma: >= 1, freespace dynamics-error tolerance.
+        delta: in (0, 1], interpolation of the predicted point between X_t and X^_t+1.
+        min_pred_disp: predicted displacements at or below this (m) count as zero (see module doc).
+    """
+    if gamma < 1.0:
+        raise ValueError(f"gamma must be >= 1, got {gamma}")
+    if not 0.0 < delta <= 1.0:
+        raise ValueError(f"delta must be in (0, 1], got {delta}")
+    x_t = _check_components("x_t", x_t)
+    x_next = _check_components("x_next", x_next)
+    x_pred = _check_components("x_pred", x_pred)
+    if not (x_t.shape == x_next.shape == x_pred.shape):
+        raise ValueError(
+            f"shapes differ: x_t {tuple(x_t.shape)}, x_next {tuple(x_next.shape)}, "
+            f"x_pred {tuple(x_pred.shape)}"
+        )
+    d_real = (x_next - x_t).norm(dim=-1)
+    d_pred = (x_pred - x_t).norm(dim=-1)
+    moving = d_pred > min_pred_disp
+    ratio = gamma * d_real / torch.where(moving, d_pred, torch.ones_like(d_pred))
+    y = torch.where(moving, ratio.clamp(max=1.0), torch.ones_like(ratio))
+    pred = x_t + delta * (x_pred - x_t)
+    return LabelledPoints(x_next, y, pred, 2.0 * y - 1.0, moving)
+
+
+# ----------------------------------------------------------------------------- visual labels
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera.
+
+    Attributes:
+        intrinsics: (3, 3) matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] in pixels.
+        extrinsics: (4, 4) world-to-camera transform [R t; 0 1]; camera looks along +z, image u
+            to the right (+x), v down (+y).
+        width, height: image size in pixels.
+    """
+
+    intrinsics: np.ndarray
+    extrinsics: np.ndarray
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        k = np.asarray(self.intrinsics, dtype=np.float64)
+        e = np.asarray(self.extrinsics, dtype=np.float64)
+        if k.shape != (3, 3):
+            raise ValueError(f"camera intrinsics must be 3x3, got shape {k.shape}")
+        if not np.isfinite(k).all():
+            raise ValueError("camera intrinsics contain NaN or infinite values")
+        if k[0, 0] <= 0 or k[1, 1] <= 0:
+            raise ValueError(f"camera intrinsics need fx, fy > 0, got fx={k[0, 0]}, fy={k[1, 1]}")
+        if not np.allclose(k[2], [0.0, 0.0, 1.0]) or k[1, 0] != 0:
+            raise ValueError(f"camera intrinsics must have rows [.,.,.],[0,.,.],[0,0,1]; got\n{k}")
+        if e.shape != (4, 4):
+            raise ValueError(f"camera extrinsics must be 4x4, got shape {e.shape}")
+        if not np.isfinite(e).all():
+            raise ValueError("camera extrinsics contain NaN or infinite values")
+        if not np.allclose(e[3], [0.0, 0.0, 0.0, 1.0]):
+            raise ValueError(f"camera extrinsics last row must be [0, 0, 0, 1], got {e[3]}")
+        r = e[:3, :3]
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or not np.isclose(
+            np.linalg.det(r), 1.0, atol=1e-6
+        ):
+            raise ValueError("camera extrinsics rotation is not a proper rotation (R R^T != I)")
+        if int(self.width) < 1 or int(self.height) < 1:
+            raise ValueError(f"camera image size must be positive, got {self.width}x{self.height}")
+        object.__setattr__(self, "intrinsics", k)
+        object.__setattr__(self, "extrinsics", e)
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Project world points (n, 3) -> pixel columns u (n,), rows v (n,), depths z (n,)."""
+        p = np.asarray(points, dtype=np.float64)
+        pc = p @ self.extrinsics[:3, :3].T + self.extrinsics[:3, 3]
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uvw = pc @ self.intrinsics.T
+            u = uvw[:, 0] / z
+            v = uvw[:, 1] / z
+        return u, v, z
+
+
+@dataclass(frozen=True)
+class VisualLabels:
+    """Per component: visible (n,) bool and in contact (n,) bool."""
+
+    visible: np.ndarray
+    contact: np.ndarray
+
+
+class VisualLabeller:
+    """Visibility by depth test and contact by distance to the point cloud.
+
+    Args:
+        camera: the fixed camera.
+        depth: (H, W) depth image D (metres along the optical axis); non-finite or <= 0 pixels
+            mean "nothing seen" (infinitely far).
+        cloud: (P, 3) world point cloud of the scene, P >= 1.
+        r_c: contact radius (m).
+    """
+
+    def __init__(self, camera: Camera, depth: np.ndarray, cloud: np.ndarray, r_c: float) -> None:
+        from scipy.spatial import cKDTree
+
+        depth = np.asarray(depth, dtype=np.float64)
+        if depth.shape != (camera.height, camera.width):
+            raise ValueError(
+                f"depth image shape {depth.shape} does not match the camera "
+                f"({camera.height}, {camera.width})"
+            )
+        cloud = np.asarray(cloud, dtype=np.float64)
+        if cloud.ndim != 2 or cloud.shape[1] != 3:
+            raise ValueError(f"point cloud must have shape (P, 3), got {cloud.shape}")
+        if cloud.shape[0] == 0:
+            raise ValueError("point cloud is empty")
+        if not np.isfinite(cloud).all():
+            raise ValueError("point cloud contains NaN or infinite values")
+        if not r_c > 0:
+            raise ValueError(f"contact radius r_c must be > 0, got {r_c}")
+        self.camera = camera
+        self.depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
+        self.tree = cKDTree(cloud)
+        self.r_c = float(r_c)
+
+    def __call__(self, points: np.ndarray) -> VisualLabels:
+        """Label component positions (n, 3)."""
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points must have shape (n, 3), got {p.shape}")
+        if not np.isfinite(p).all():
+            raise ValueError("points contain NaN or infinite values")
+        u, v, z = self.camera.project(p)
+        cam = self.camera
+        inside = (z > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        visible = np.zeros(len(p), dtype=bool)
+        if inside.any():
+            ui = np.floor(u[inside]).astype(np.int64)
+            vi = np.floor(v[inside]).astype(np.int64)
+            visible[inside] = z[inside] < self.depth[vi, ui]
+        dist, _ = self.tree.query(p, k=1)
+        contact = dist <= self.r_c
+        return VisualLabels(visible=visible, contact=contact)
+
+
+def clean_labels(labels: LabelledPoints, visual: VisualLabels) -> LabelledPoints:
+    """Apply visual labels to dynamics labels (paper III.A.2).
+
+    Contact components: visited label 0. Visible, non-contact components: visited label 1 and
+    their predicted point dropped. Others keep their dynamics labels.
+    """
+    contact = torch.as_tensor(visual.contact, device=labels.visited.device)
+    visible = torch.as_tensor(visual.visible, device=labels.visited.device) & ~contact
+    if contact.shape != labels.visited_labels.shape or visible.shape != contact.shape:
+        raise ValueError(
+            f"visual labels for {tuple(contact.shape)} components, dynamics labels for "
+            f"{tuple(labels.visited_labels.shape)}"
+        )
+    y = labels.visited_labels.clone()
+    y[visible] = 1.0
+    y[contact] = 0.0
+    keep = labels.keep_pred & ~visible
+    return LabelledPoints(labels.visited, y, labels.pred, labels.pred_labels, keep)

@@ -1,0 +1,413 @@
+"""The online GPIS: data set, hyperparameter refits with GPyTorch, and a cached batched posterior.
+
+Design (see ``docs/gpis.md``):
+
+* GPyTorch fits the hyperparameters (Matern lengthscale, output scale, noise; bounded by
+  ``Interval`` constraints) by Adam on the exact marginal likelihood of the residual
+  ``y - m(X)``, warm-started across updates (the optimiser and its moments persist), with
+  Cholesky forced at every size (``max_cholesky_size`` raised, so GPyTorch never silently
+  switches to CG).
+* Once per update the GPIS factorises ``K + s_n^2 I = L L^T`` in float64 and caches
+  ``alpha = K^-1 (y - m(X))``.
+* Queries never call ``model(x)``: mean, gradient and variance are evaluated by this module's
+  own code on chunks of queries (never a whole (M, N) matrix), in float64.
+* ``var="screen"``: the collision indicator ``mu + Z sigma <= 0`` can only fire where
+  ``mu <= max(-Z, 0) * sigma_max`` (``sigma <= sigma_max = sqrt(s2)``), so the variance is solved
+  only there; elsewhere ``var`` reports the prior variance and ``upper`` a value of the right
+  (positive) sign. ``Posterior.var_exact`` marks the entries that are exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import gpytorch
+import numpy as np
+import torch
+
+from online_gpis.config import check
+from online_gpis.gpis.data import GPISData, validate_points_labels
+from online_gpis.gpis.kernels import SUPPORTED_NU, matern, sq_dist
+from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
+
+VarMode = Literal["none", "screen", "all"]
+
+
+@dataclass(frozen=True)
+class GPISConfig:
+    """GPIS parameters. Defaults: Table II, peg column (nu 1.5, gamma 1, D_max 3000)."""
+
+    nu: float = 1.5
+    #: dynamics labels (eqs. 2-3)
+    gamma: float = 1.0
+    delta: float = 1.0
+    min_pred_disp: float = 1e-6
+    #: contact radius of the visual labels (m)
+    r_c: float = 0.01
+    d_max: int = 3000
+    #: confidence of the upper bound mu + Z sigma, Z = Phi^-1(zeta)
+    zeta: float = 0.85
+    #: prior mean: "constant" (prior_value) or "voxel" (built from a point cloud by the task)
+    prior: Literal["constant", "voxel"] = "constant"
+    prior_value: float = 0.0
+    voxel_size: float = 0.02
+    voxel_occupied_value: float = -1.0
+    voxel_free_value: float = 1.0
+    #: kernel hyperparameters: initial values and bounds
+    lengthscale_init: float = 0.05
+    outputscale_init: float = 1.0
+    noise_init: float = 1e-3
+    lengthscale_bounds: tuple[float, float] = (0.005, 1.0)
+    outputscale_bounds: tuple[float, float] = (0.01, 10.0)
+    noise_bounds: tuple[float, float] = (1e-6, 0.1)
+    #: refit: Adam steps on the exact marginal likelihood after each update (0 = fixed kernel)
+    fit_steps: int = 3
+    fit_lr: float = 0.05
+    min_fit_points: int = 3
+    #: goal seeds are never removed by the D_max rule
+    pin_goals: bool = True
+    #: queries per chunk are chosen so that chunk * N <= chunk_elems
+    chunk_elems: int = 1 << 19
+
+    def __post_init__(self) -> None:
+        check(self.nu in SUPPORTED_NU, f"nu must be one of {SUPPORTED_NU}, got {self.nu}")
+        check(self.gamma >= 1.0, f"gamma must be >= 1, got {self.gamma}")
+        check(0.0 < self.delta <= 1.0, f"delta must be in (0, 1], got {self.delta}")
+        check(self.d_max >= 1, f"d_max must be >= 1, got {self.d_max}")
+        check(0.0 < self.zeta < 1.0, f"zeta must be in (0, 1), got {self.zeta}")
+        check(self.r_c > 0, f"r_c must be > 0, got {self.r_c}")
+        check(self.voxel_size > 0, f"voxel_size must be > 0, got {self.voxel_size}")
+        for name in ("lengthscale", "outputscale", "noise"):
+            lo, hi = getattr(self, f"{name}_bounds")
+            init = getattr(self, f"{name}_init")
+            check(0 < lo < hi, f"{name}_bounds must satisfy 0 < lo < hi, got {(lo, hi)}")
+            check(lo < init < hi, f"{name}_init {init} must lie strictly inside {(lo, hi)}")
+        check(self.fit_steps >= 0, f"fit_steps must be >= 0, got {self.fit_steps}")
+        check(self.fit_lr > 0, f"fit_lr must be > 0, got {self.fit_lr}")
+        check(self.chunk_elems >= 1024, f"chunk_elems must be >= 1024, got {self.chunk_elems}")
+
+    @property
+    def z(self) -> float:
+        """Z-score of the confidence zeta."""
+        return float(torch.special.ndtri(torch.tensor(self.zeta, dtype=torch.float64)))
+
+
+@dataclass
+class Posterior:
+    """GPIS posterior at queries of shape (..., 3).
+
+    Attributes:
+        mean: (...) posterior mean (prior included).
+        var: (...) latent posterior variance (no observation noise), or None.
+        grad: (..., 3) gradient of the mean w.r.t. the query, or None.
+        upper: (...) mu + Z sigma, or None.
+        var_exact: (...) bool, where ``var`` is exact (all True unless var="screen").
+    """
+
+    mean: torch.Tensor
+    var: torch.Tensor | None = None
+    grad: torch.Tensor | None = None
+    upper: torch.Tensor | None = None
+    var_exact: torch.Tensor | None = None
+
+
+class _HyperGP(gpytorch.models.ExactGP):
+    """The GPyTorch model used only to fit hyperparameters (zero mean on the residual)."""
+
+    def __init__(self, x: torch.Tensor, y: torch.Tensor, cfg: GPISConfig) -> None:
+        lik = gpytorch.likelihoods.GaussianLikelihood(
+            noise_constraint=gpytorch.constraints.Interval(*cfg.noise_bounds)
+        )
+        super().__init__(x, y, lik)
+        self.mean_module = gpytorch.means.ZeroMean()
+        base = gpytorch.kernels.MaternKernel(
+            nu=cfg.nu, lengthscale_constraint=gpytorch.constraints.Interval(*cfg.lengthscale_bounds)
+        )
+        self.covar_module = gpytorch.kernels.ScaleKernel(
+            base, outputscale_constraint=gpytorch.constraints.Interval(*cfg.outputscale_bounds)
+        )
+        base.lengthscale = cfg.lengthscale_init
+        self.covar_module.outputscale = cfg.outputscale_init
+        lik.noise = cfg.noise_init
+
+    def forward(self, x: torch.Tensor) -> gpytorch.distributions.MultivariateNormal:
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+
+@dataclass
+class _Cache:
+    x: torch.Tensor  # (N, 3)
+    chol: torch.Tensor  # (N, N) lower
+    alpha: torch.Tensor  # (N,)
+    lengthscale: float
+    outputscale: float
+    noise: float
+    obstacles: tuple[torch.Tensor, torch.Tensor] | None = field(default=None)
+
+
+class GPIS:
+    """Online Gaussian process implicit surface: < 0 inside obstacles, 0 on the surface, > 0 free.
+
+    Example::
+
+        gpis = GPIS(GPISConfig(nu=1.5))
+        gpis.seed_goals(torch.tensor([[0.0, 0.2, 0.19]]))
+        gpis.update(points, labels)                 # add + refit + refactor
+        post = gpis.posterior(x, var="screen", grad=True)   # x (..., 3)
+        o, o_grad = gpis.obstacle_set()             # (|O|, 3), (|O|, 3)
+
+    Args:
+        cfg: :class:`GPISConfig`.
+        prior: a prior mean callable (..., 3) -> (...); defaults to ``ConstantPrior(cfg.prior_value)``.
+            ``cfg.prior == "voxel"`` requires a :class:`VoxelGridPrior` here.
+        device: where data, factor and queries live.
+    """
+
+    def __init__(
+        self,
+        cfg: GPISConfig | None = None,
+        prior: ConstantPrior | VoxelGridPrior | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.cfg = cfg or GPISConfig()
+        self.device = torch.device(device)
+        if prior is None:
+            if self.cfg.prior == "voxel":
+                raise ValueError(
+                    "cfg.prior='voxel' needs a VoxelGridPrior built from the scene's point cloud"
+                )
+            prior = ConstantPrior(self.cfg.prior_value)
+        self.prior = prior.to(self.device) if isinstance(prior, VoxelGridPrior) else prior
+        self.data = GPISData(self.cfg.d_max, self.device)
+        self.lengthscale = self.cfg.lengthscale_init
+        self.outputscale = self.cfg.outputscale_init
+        self.noise = self.cfg.noise_init
+        self._hyper: _HyperGP | None = None
+        self._opt: torch.optim.Optimizer | None = None
+        self._cache: _Cache | None = None
+        self.z = self.cfg.z
+        self.last_loss = float("nan")
+
+    # ------------------------------------------------------------------ data
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def seed_goals(self, goals: torch.Tensor) -> None:
+        """Add goal positions (g, 3) with label 1 (paper: goals are assumed reachable)."""
+        goals = torch.as_tensor(goals, dtype=torch.float64)
+        self.add(goals, torch.ones(goals.shape[0], dtype=torch.float64), pinned=self.cfg.pin_goals)
+
+    def add(self, points: torch.Tensor, labels: torch.Tensor, pinned: bool = False) -> None:
+        """Add points (m, 3) with labels (m,) without refitting. Bad input: ValueError, no change."""
+        self.data.add(points, labels, pinned=pinned)
+        self._cache = None
+
+    def update(self, points: torch.Tensor, labels: torch.Tensor) -> None:
+        """Add data, refit the hyperparameters (``cfg.fit_steps``) and refactor."""
+        validate_points_labels(points, labels)
+        self.add(points, labels)
+        self.fit()
+
+    def set_prior(self, prior: ConstantPrior | VoxelGridPrior) -> None:
+        """Replace the prior mean; the cached factorisation (alpha) is rebuilt."""
+        self.prior = prior.to(self.device) if isinstance(prior, VoxelGridPrior) else prior
+        self._cache = None
+
+    # ------------------------------------------------------------------ fitting
+
+    def _residual(self) -> torch.Tensor:
+        return self.data.labels - self.prior(self.data.points).to(torch.float64)
+
+    def fit(self, steps: int | None = None) -> None:
+        """Refit hyperparameters by Adam on the exact marginal likelihood, then refactor."""
+        steps = self.cfg.fit_steps if steps is None else steps
+        n = len(self.data)
+        if steps > 0 and n >= self.cfg.min_fit_points:
+            x, y = self.data.points, self._residual()
+            if self._hyper is None:
+                self._hyper = _HyperGP(x, y, self.cfg).to(device=self.device, dtype=torch.float64)
+                self._opt = torch.optim.Adam(self._hyper.parameters(), lr=self.cfg.fit_lr)
+            else:
+                self._hyper.set_train_data(x, y, strict=False)
+            model, opt = self._hyper, self._opt
+            assert opt is not None
+            model.train()
+            mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
+            with gpytorch.settings.max_cholesky_size(1 << 30), gpytorch.settings.fast_computations(
+                log_prob=False, covar_root_decomposition=False, solves=False
+            ):
+                for _ in range(steps):
+                    opt.zero_grad(set_to_none=True)
+                    loss = -mll(model(x), y)
+                    loss.backward()
+                    opt.step()
+            self.last_loss = float(loss.detach())
+            self.lengthscale = float(model.covar_module.base_kernel.lengthscale.detach().item())
+            self.outputscale = float(model.covar_module.outputscale.detach().item())
+            self.noise = float(model.likelihood.noise.detach().item())
+        self.factorize()
+
+    def set_hyperparameters(
+        self, lengthscale: float, outputscale: float, noise: float, refactor: bool = True
+    ) -> None:
+        """Fix the kernel hyperparameters (e.g. for tests or a frozen kernel)."""
+        for name, v in (("lengthscale", lengthscale), ("outputscale", outputscale), ("noise", noise)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {v}")
+        self.lengthscale, self.outputscale, self.noise = float(lengthscale), float(outputscale), float(noise)
+        self._hyper, self._opt = None, None
+        if refactor:
+            self.factorize()
+
+    def factorize(self) -> None:
+        """Cholesky of K + noise I and alpha, in float64, once per update."""
+        n = len(self.data)
+        if n == 0:
+            self._cache = None
+            return
+        x = self.data.points
+        k, _ = matern(sq_dist(x, x), self.cfg.nu, self.lengthscale, self.outputscale)
+        k.diagonal().add_(self.noise)
+        chol, info = torch.linalg.cholesky_ex(k)
+        if int(info) != 0:
+            # duplicated points with tiny noise: add jitter progressively
+            for jitter in (1e-10, 1e-8, 1e-6):
+                k.diagonal().add_(jitter * self.outputscale)
+                chol, info = torch.linalg.cholesky_ex(k)
+                if int(info) == 0:
+                    break
+            else:
+                raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
+        alpha = torch.cholesky_solve(self._residual().unsqueeze(-1), chol).squeeze(-1)
+        self._cache = _Cache(x, chol, alpha, self.lengthscale, self.outputscale, self.noise)
+
+    def _ready(self) -> _Cache | None:
+        if self._cache is None and len(self.data) > 0:
+            self.factorize()
+        return self._cache
+
+    # ------------------------------------------------------------------ queries
+
+    def _chunk(self, n_train: int) -> int:
+        return max(64, self.cfg.chunk_elems // max(n_train, 1))
+
+    def posterior(self, x: torch.Tensor, var: VarMode = "none", grad: bool = False) -> Posterior:
+        """Posterior at queries x (..., 3); outputs keep x's leading shape and float dtype.
+
+        Args:
+            x: (..., 3) query points.
+            var: "none", "all" (exact everywhere) or "screen" (exact where the collision
+                indicator can fire; see module doc).
+            grad: also return the gradient of the mean (..., 3).
+        """
+        x = torch.as_tensor(x)
+        if x.shape[-1:] != (3,):
+            raise ValueError(f"queries must have shape (..., 3), got {tuple(x.shape)}")
+        if var not in ("none", "screen", "all"):
+            raise ValueError(f"var must be 'none', 'screen' or 'all', got {var!r}")
+        out_dtype = x.dtype if x.is_floating_point() else torch.float64
+        lead = x.shape[:-1]
+        q = x.reshape(-1, 3).to(device=self.device, dtype=torch.float64)  # (M, 3)
+        if not torch.isfinite(q).all():
+            raise ValueError("queries contain NaN or infinite values")
+        m_total = q.shape[0]
+        cache = self._ready()
+        s2 = self.outputscale
+        mean = self.prior(q).to(torch.float64)
+        g = torch.zeros(m_total, 3, dtype=torch.float64, device=self.device) if grad else None
+        v = None
+        if var != "none":
+            v = torch.full((m_total,), s2, dtype=torch.float64, device=self.device)
+        if cache is not None:
+            nu, ls = self.cfg.nu, cache.lengthscale
+            step = self._chunk(cache.x.shape[0])
+            for lo in range(0, m_total, step):
+                qc = q[lo : lo + step]  # (m, 3)
+                kq, c = matern(sq_dist(qc, cache.x), nu, ls, cache.outputscale, grad=grad)  # (m, N)
+                mean[lo : lo + step] += kq @ cache.alpha
+                if grad:
+                    w = c * cache.alpha  # (m, N)
+                    g[lo : lo + step] = w @ cache.x - qc * w.sum(-1, keepdim=True)
+                if var == "all":
+                    v[lo : lo + step] = self._solve_var(kq, cache)
+            if var == "screen":
+                thresh = max(-self.z, 0.0) * math.sqrt(cache.outputscale)
+                idx = torch.nonzero(mean <= thresh).squeeze(-1)
+                for lo in range(0, idx.numel(), step):
+                    sel = idx[lo : lo + step]
+                    kq, _ = matern(sq_dist(q[sel], cache.x), nu, ls, cache.outputscale)
+                    v[sel] = self._solve_var(kq, cache)
+        post = Posterior(mean=mean.reshape(lead).to(out_dtype))
+        if grad:
+            post.grad = g.reshape(*lead, 3).to(out_dtype)
+        if v is not None:
+            if var == "screen" and cache is not None:
+                exact = mean <= max(-self.z, 0.0) * math.sqrt(cache.outputscale)
+            else:
+                exact = torch.ones_like(mean, dtype=torch.bool)
+            post.var = v.reshape(lead).to(out_dtype)
+            post.upper = (mean + self.z * v.sqrt()).reshape(lead).to(out_dtype)
+            post.var_exact = exact.reshape(lead)
+        return post
+
+    @staticmethod
+    def _solve_var(kq: torch.Tensor, cache: _Cache) -> torch.Tensor:
+        """Latent variance s2 - ||L^-1 k||^2 for a chunk kq (m, N) -> (m,)."""
+        w = torch.linalg.solve_triangular(cache.chol, kq.T, upper=False)  # (N, m)
+        return (cache.outputscale - (w * w).sum(0)).clamp_min(0.0)
+
+    def mean(self, x: torch.Tensor) -> torch.Tensor:
+        """Posterior mean (...) at x (..., 3)."""
+        return self.posterior(x).mean
+
+    def variance(self, x: torch.Tensor) -> torch.Tensor:
+        """Exact latent posterior variance (...) at x (..., 3)."""
+        return self.posterior(x, var="all").var
+
+    def mean_grad(self, x: torch.Tensor) -> torch.Tensor:
+        """Gradient of the posterior mean (..., 3) at x (..., 3)."""
+        return self.posterior(x, grad=True).grad
+
+    def upper_bound(self, x: torch.Tensor, exact: bool = True) -> torch.Tensor:
+        """mu + Z sigma (...) at x (..., 3); ``exact=False`` screens (sign exact only)."""
+        return self.posterior(x, var="all" if exact else "screen").upper
+
+    def obstacle_set(self, use_uncertainty: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """Training points whose upper bound (or mean) is <= 0, and the GPIS gradient there.
+
+        Returns:
+            points (|O|, 3) and gradients (|O|, 3), float64; cached per update.
+        """
+        cache = self._ready()
+        if cache is None:
+            empty = torch.zeros(0, 3, dtype=torch.float64, device=self.device)
+            return empty, empty
+        if use_uncertainty and cache.obstacles is not None:
+            return cache.obstacles
+        post = self.posterior(cache.x, var="screen" if use_uncertainty else "none", grad=True)
+        score = post.upper if use_uncertainty else post.mean
+        sel = score <= 0
+        result = (cache.x[sel], post.grad[sel])
+        if use_uncertainty:
+            cache.obstacles = result
+        return result
+
+    # ------------------------------------------------------------------ I/O
+
+    def state_dict(self) -> dict[str, object]:
+        d: dict[str, object] = dict(self.data.state_dict())
+        d.update(lengthscale=self.lengthscale, outputscale=self.outputscale, noise=self.noise)
+        return d
+
+    def save_npz(self, path: str) -> None:
+        """Write data and hyperparameters to an ``.npz`` file."""
+        sd = self.state_dict()
+        np.savez_compressed(
+            path,
+            **{k: (v.numpy() if torch.is_tensor(v) else np.asarray(v)) for k, v in sd.items()},
+            nu=self.cfg.nu,
+            zeta=self.cfg.zeta,
+        )

@@ -1,0 +1,143 @@
+"""Dynamics labels (eqs. 2-3), visual labels and label cleaning: hand-computed expectations."""
+
+import numpy as np
+import pytest
+import torch
+
+from online_gpis.gpis.labels import (
+    Camera,
+    VisualLabeller,
+    VisualLabels,
+    clean_labels,
+    dynamics_labels,
+)
+
+
+def test_dynamics_labels_eq2_eq3():
+    x_t = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]])
+    x_pred = torch.tensor([[0.03, 0.0, 0.0], [1.0, 1.04, 1.0], [0.0, 0.0, 0.02]])
+    x_next = torch.tensor([[0.03, 0.0, 0.0], [1.0, 1.01, 1.0], [0.0, 0.0, 0.0]])
+    lab = dynamics_labels(x_t, x_next, x_pred, gamma=1.0, delta=0.25)
+    # free motion -> 1; a quarter of the predicted motion -> 0.25; stopped -> 0
+    torch.testing.assert_close(lab.visited_labels, torch.tensor([1.0, 0.25, 0.0], dtype=torch.float64))
+    torch.testing.assert_close(lab.pred_labels, torch.tensor([1.0, -0.5, -1.0], dtype=torch.float64))
+    # predicted point interpolated by delta between X_t and X^_t+1
+    torch.testing.assert_close(lab.pred[1], torch.tensor([1.0, 1.01, 1.0], dtype=torch.float64))
+    torch.testing.assert_close(lab.visited, x_next.double())
+    assert lab.keep_pred.all()
+
+
+def test_gamma_tolerates_freespace_error_and_clips_at_one():
+    x_t = torch.zeros(2, 3)
+    x_pred = torch.tensor([[0.04, 0.0, 0.0], [0.04, 0.0, 0.0]])
+    x_next = torch.tensor([[0.03, 0.0, 0.0], [0.06, 0.0, 0.0]])
+    lab = dynamics_labels(x_t, x_next, x_pred, gamma=1.5)
+    # 1.5 * 0.75 = 1.125 -> 1; 1.5 * 1.5 -> 1
+    torch.testing.assert_close(lab.visited_labels, torch.ones(2, dtype=torch.float64))
+
+
+def test_zero_predicted_displacement():
+    x_t = torch.zeros(2, 3)
+    x_pred = torch.tensor([[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0]])
+    x_next = torch.tensor([[0.01, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    lab = dynamics_labels(x_t, x_next, x_pred, min_pred_disp=1e-6)
+    assert lab.visited_labels.tolist() == [1.0, 1.0]  # reached, nothing to infer
+    assert not lab.keep_pred.any()  # no predicted point added
+    pts, y = lab.points_and_labels()
+    assert pts.shape == (2, 3) and y.tolist() == [1.0, 1.0]
+    assert torch.isfinite(lab.pred_labels).all()
+
+
+def test_dynamics_label_errors():
+    z = torch.zeros(2, 3)
+    with pytest.raises(ValueError, match="NaN"):
+        dynamics_labels(z, torch.full((2, 3), float("nan")), z)
+    with pytest.raises(ValueError, match="shapes differ"):
+        dynamics_labels(z, torch.zeros(3, 3), z)
+    with pytest.raises(ValueError, match="gamma"):
+        dynamics_labels(z, z, z, gamma=0.9)
+    with pytest.raises(ValueError, match="delta"):
+        dynamics_labels(z, z, z, delta=0.0)
+
+
+def _camera():
+    # camera at (0, 0, 2) looking down (-z world); image 100 x 80, f = 100 px, centre (50, 40)
+    k = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    r = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # world -> camera
+    e = np.eye(4)
+    e[:3, :3] = r
+    e[:3, 3] = -r @ np.array([0.0, 0.0, 2.0])
+    return Camera(k, e, width=100, height=80)
+
+
+def test_projection_by_hand():
+    cam = _camera()
+    u, v, z = cam.project(np.array([[0.0, 0.0, 0.0], [0.2, 0.1, 1.0]]))
+    # first: straight below -> image centre at depth 2
+    np.testing.assert_allclose([u[0], v[0], z[0]], [50, 40, 2])
+    # second: camera coords (0.2, -0.1, 1.0) -> u = 100*0.2+50 = 70, v = -10 + 40 = 30
+    np.testing.assert_allclose([u[1], v[1], z[1]], [70, 30, 1])
+
+
+def test_visibility_and_contact():
+    cam = _camera()
+    depth = np.full((80, 100), 2.0)  # the floor z = 0 everywhere
+    depth[:, :50] = 1.5  # a 0.5 m tall block on the left half of the image (world x < 0)
+    cloud = np.array([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.5]])
+    vl = VisualLabeller(cam, depth, cloud, r_c=0.01)
+    pts = np.array(
+        [
+            [0.3, 0.0, 1.0],  # above the floor, right half: visible
+            [-0.5, 0.0, 0.2],  # below the block top (depth 1.8 > 1.5): occluded
+            [0.5, 0.0, 0.005],  # on the floor near a cloud point: contact
+            [5.0, 0.0, 1.0],  # outside the image: not visible
+            [0.0, 0.0, 3.0],  # behind the camera
+        ]
+    )
+    lab = vl(pts)
+    assert lab.visible.tolist() == [True, False, True, False, False]
+    assert lab.contact.tolist() == [False, False, True, False, False]
+
+
+def test_clean_labels():
+    x_t = torch.zeros(3, 3)
+    x_pred = torch.tensor([[0.03, 0.0, 0.0]] * 3)
+    x_next = torch.tensor([[0.0, 0.0, 0.0]] * 3)  # all stuck -> Y = 0, pred -1
+    lab = dynamics_labels(x_t, x_next, x_pred)
+    vis = VisualLabels(visible=np.array([True, False, True]), contact=np.array([False, False, True]))
+    out = clean_labels(lab, vis)
+    # 0: visible free space -> 1, prediction dropped; 1: untouched; 2: contact wins -> 0, kept
+    assert out.visited_labels.tolist() == [1.0, 0.0, 0.0]
+    assert out.keep_pred.tolist() == [False, True, True]
+    pts, y = out.points_and_labels()
+    assert pts.shape == (5, 3) and y.tolist() == [1.0, 0.0, 0.0, -1.0, -1.0]
+
+
+def test_camera_validation():
+    k = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    e = np.eye(4)
+    with pytest.raises(ValueError, match="3x3"):
+        Camera(np.eye(4), e, 10, 10)
+    with pytest.raises(ValueError, match="fx, fy > 0"):
+        Camera(np.diag([-1.0, 1.0, 1.0]), e, 10, 10)
+    with pytest.raises(ValueError, match=r"\[0,0,1\]"):
+        Camera(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 1.0, 1.0]]), e, 10, 10)
+    with pytest.raises(ValueError, match="4x4"):
+        Camera(k, np.eye(3), 10, 10)
+    bad = np.eye(4)
+    bad[0, 0] = 2.0
+    with pytest.raises(ValueError, match="rotation"):
+        Camera(k, bad, 10, 10)
+    bad = np.eye(4)
+    bad[3, 0] = 1.0
+    with pytest.raises(ValueError, match="last row"):
+        Camera(k, bad, 10, 10)
+    with pytest.raises(ValueError, match="NaN"):
+        Camera(np.full((3, 3), np.nan), e, 10, 10)
+    cam = Camera(k, e, 100, 80)
+    with pytest.raises(ValueError, match="depth image shape"):
+        VisualLabeller(cam, np.ones((10, 10)), np.zeros((1, 3)), 0.01)
+    with pytest.raises(ValueError, match="empty"):
+        VisualLabeller(cam, np.ones((80, 100)), np.zeros((0, 3)), 0.01)
+    with pytest.raises(ValueError, match="r_c"):
+        VisualLabeller(cam, np.ones((80, 100)), np.zeros((1, 3)), 0.0)
