@@ -1,0 +1,71 @@
+"""The paper's MPC cost terms (III.B) as pure batched functions on rollouts.
+
+Shapes: K samples, T horizon, n state components, g goals. Component trajectories are
+``traj (K, T + 1, n, 3)`` with ``traj[:, 0]`` the current state (x_0) so that the step ``t``
+motion ``x_t - x_{t-1}`` exists for every ``t = 1..T``. Every function returns ``(K,)``.
+
+    J(tau) = J_g + alpha J_o + J_c + beta J_e
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def goal_cost(
+    traj: torch.Tensor, goals: torch.Tensor, goal_idx: torch.Tensor, r_g: float, eta: float
+) -> torch.Tensor:
+    """Eq. (4): sum_t ( -eta * 1[all goal components within r_g] + sum_i d(G_i, x_t^i) ).
+
+    Args:
+        traj: (K, T + 1, n, 3); only steps 1..T are charged.
+        goals: (g, 3) goal positions.
+        goal_idx: (g,) long, the component each goal belongs to.
+    """
+    x = traj[:, 1:, goal_idx]  # (K, T, g, 3)
+    d = (x - goals).norm(dim=-1)  # (K, T, g)
+    inside = (d < r_g).all(dim=-1)  # (K, T)
+    return (d.sum(-1) - eta * inside.to(d.dtype)).sum(-1)
+
+
+def obstacle_cost(
+    traj: torch.Tensor, obstacles: torch.Tensor, obstacle_grads: torch.Tensor, min_dist: float = 1e-3
+) -> torch.Tensor:
+    """Eq. (5): (1/|O|) sum_t sum_i sum_o align(x_{t-1}^i, x_t^i, o) / d(x_t^i, o)^2.
+
+    ``align = max(cos(x_t - x_{t-1}, -grad GPIS(o)), 0)``; ``d`` is clamped below at ``min_dist``
+    (m) so that a rollout passing through an obstacle point stays finite.
+
+    Args:
+        traj: (K, T + 1, n, 3).
+        obstacles: (|O|, 3) obstacle points, obstacle_grads: (|O|, 3) GPIS gradients there.
+    """
+    k = traj.shape[0]
+    n_obs = obstacles.shape[0]
+    if n_obs == 0:
+        return traj.new_zeros(k)
+    step = traj[:, 1:] - traj[:, :-1]  # (K, T, n, 3)
+    step_dir = step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    inward = -obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # (|O|, 3)
+    align = (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
+    x = traj[:, 1:]  # (K, T, n, 3)
+    d2 = ((x.unsqueeze(-2) - obstacles) ** 2).sum(-1).clamp_min(min_dist**2)  # (K, T, n, |O|)
+    return (align / d2).sum(dim=(1, 2, 3)) / n_obs
+
+
+def collision_cost(upper: torch.Tensor, c: float) -> torch.Tensor:
+    """Eq. (6): C * number of (t, i) whose upper bound (or mean, ablation) is <= 0.
+
+    Args:
+        upper: (K, T, n) GPIS(x_t^i) + Z sigma_t at rollout steps 1..T.
+    """
+    return c * (upper <= 0).to(upper.dtype).sum(dim=(1, 2))
+
+
+def exploration_cost(var_s: torch.Tensor) -> torch.Tensor:
+    """J_e = -sum_t sigma_t^2 of the chosen component s.
+
+    Args:
+        var_s: (K, T) posterior variance of component s at rollout steps 1..T.
+    """
+    return -var_s.sum(-1)

@@ -1,0 +1,221 @@
+"""The paper's controller: MPPI on J = J_g + alpha J_o + J_c + beta J_e driven by an online GPIS.
+
+Per control step (``observe`` then ``command``):
+
+1. observe X_t+1, predict X^_t+1 = f(X_t, u_t) with the nominal dynamics;
+2. dynamics labels (eqs. 2-3) per component, cleaned by visual labels when a camera is given;
+3. GPIS update: add data, refit the kernel hyperparameters, refactor;
+4. obstacle set O (training points with mu + Z sigma <= 0) and its gradients, once;
+5. every T_e steps choose s = the component with the lowest posterior mean at X_t+1;
+6. MPPI (pytorch_mppi) plans from X_t+1; the first control is executed, replanning every step.
+
+Methods differ only by :class:`CostConfig` switches: ``gpis`` (all terms, upper bounds),
+``gpis-no-uncertainty`` (no J_e, the upper bound replaced by the mean), ``mppi`` (goal cost only,
+no GPIS learning).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from online_gpis.config import check
+from online_gpis.control.base import Controller
+from online_gpis.control.costs import collision_cost, exploration_cost, goal_cost, obstacle_cost
+from online_gpis.control.mppi import MPPIConfig, make_mppi
+from online_gpis.gpis.labels import VisualLabeller, clean_labels, dynamics_labels
+from online_gpis.gpis.model import GPIS
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Cost weights (Table II, peg column) and method switches."""
+
+    alpha: float = 0.003
+    beta: float = 0.6
+    eta: float = 1.0
+    c: float = 1000.0
+    r_g: float = 0.02
+    #: re-choose the exploration component every T_e steps
+    t_e: int = 1
+    #: False: the no-uncertainty ablation (no J_e, mean instead of mu + Z sigma)
+    use_uncertainty: bool = True
+    #: False: plain MPPI on the goal cost (no GPIS terms, no learning)
+    use_gpis: bool = True
+
+    def __post_init__(self) -> None:
+        check(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")
+        check(self.c >= 0, f"c must be >= 0, got {self.c}")
+        check(self.r_g > 0, f"r_g must be > 0, got {self.r_g}")
+        check(self.t_e >= 1, f"t_e must be >= 1, got {self.t_e}")
+
+
+class GPISMPPIController(Controller):
+    """MPPI with the GPIS obstacle model (any robot: tasks provide f and the component map).
+
+    Args:
+        dynamics: nominal f: (B, nx), (B, nu) -> (B, nx), batched, in MPPI's dtype.
+        components: (..., nx) -> (..., n, 3), the state components used by the GPIS.
+        goals: (g, 3) goal positions; goal_idx: (g,) their components.
+        gpis: a fresh :class:`GPIS` (the controller seeds it with the goals on reset).
+        mppi_cfg, cost_cfg: configs.
+        visual: optional visual labeller (camera + depth image + point cloud).
+        nx: state size.
+    """
+
+    def __init__(
+        self,
+        dynamics: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+        components: Callable[[torch.Tensor], torch.Tensor],
+        goals: torch.Tensor,
+        goal_idx: torch.Tensor,
+        gpis: GPIS,
+        nx: int,
+        mppi_cfg: MPPIConfig | None = None,
+        cost_cfg: CostConfig | None = None,
+        visual: VisualLabeller | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__()
+        self.mppi_cfg = mppi_cfg or MPPIConfig()
+        self.cost_cfg = cost_cfg or CostConfig()
+        self.device = torch.device(device)
+        self.dtype = self.mppi_cfg.torch_dtype
+        self.nx, self.nu = nx, self.mppi_cfg.nu
+        self.f = dynamics
+        self.components = components
+        self.goals = torch.as_tensor(goals, dtype=self.dtype, device=self.device).reshape(-1, 3)
+        self.goal_idx = torch.as_tensor(goal_idx, dtype=torch.long, device=self.device).reshape(-1)
+        if self.goals.shape[0] != self.goal_idx.shape[0]:
+            raise ValueError(
+                f"{self.goals.shape[0]} goals but {self.goal_idx.shape[0]} goal component indices"
+            )
+        if not torch.isfinite(self.goals).all():
+            raise ValueError("goals contain NaN or infinite values")
+        self.gpis = gpis
+        self.visual = visual
+        self.mppi = make_mppi(self.mppi_cfg, nx, self._dynamics, self._trajectory_cost, self.device)
+        self._obstacles: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._s = 0
+        self._t = 0
+        self._x0: torch.Tensor | None = None
+        self.last_terms: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ MPPI callbacks
+
+    def _dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return self.f(x, u)
+
+    def _trajectory_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """states (M, K, T, nx) -> cost (M, K)."""
+        m, k, t, nx = states.shape
+        x0 = self._x0.expand(m, k, 1, nx)
+        full = torch.cat([x0, states], dim=2).reshape(m * k, t + 1, nx)  # (MK, T+1, nx)
+        traj = self.components(full)  # (MK, T+1, n, 3)
+        cc = self.cost_cfg
+        j_g = goal_cost(traj, self.goals, self.goal_idx, cc.r_g, cc.eta)
+        total = j_g
+        terms = {"J_g": j_g}
+        if cc.use_gpis and len(self.gpis) > 0:
+            roll = traj[:, 1:]  # (MK, T, n, 3)
+            if cc.use_uncertainty:
+                explore = cc.beta > 0
+                if explore and roll.shape[2] == 1:
+                    # one component: its exact variance serves both J_e and the bound
+                    post_s = self.gpis.posterior(roll[:, :, 0], var="all")
+                    score = post_s.upper.unsqueeze(-1)
+                else:
+                    score = self.gpis.posterior(roll, var="screen").upper
+                    if explore:
+                        post_s = self.gpis.posterior(roll[:, :, self._s], var="all")
+                if explore:
+                    j_e = exploration_cost(post_s.var)
+                    total = total + cc.beta * j_e
+                    terms["J_e"] = j_e
+            else:
+                score = self.gpis.posterior(roll).mean
+            j_c = collision_cost(score, cc.c)
+            o, og = self._obstacles if self._obstacles is not None else self._obstacle_set()
+            j_o = obstacle_cost(traj, o.to(traj.dtype), og.to(traj.dtype))
+            total = total + cc.alpha * j_o + j_c
+            terms.update(J_c=j_c, J_o=j_o)
+        self._last_terms_batch = terms
+        return total.reshape(m, k)
+
+    # ------------------------------------------------------------------ contract
+
+    def _obstacle_set(self) -> tuple[torch.Tensor, torch.Tensor]:
+        self._obstacles = self.gpis.obstacle_set(use_uncertainty=self.cost_cfg.use_uncertainty)
+        return self._obstacles
+
+    def reset(self, state: torch.Tensor) -> None:
+        state = self.check_state(state, self.nx)
+        self.mppi.reset()
+        self._t = 0
+        self._s = 0
+        self._obstacles = None
+        if self.cost_cfg.use_gpis and len(self.gpis) == 0:
+            self.gpis.seed_goals(self.goals.to(torch.float64))
+            self.gpis.factorize()
+
+    def observe(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor) -> None:
+        state = self.check_state(state, self.nx)
+        next_state = self.check_state(next_state, self.nx, "next_state")
+        action = self.check_state(action, self.nu, "action")
+        self._t += 1
+        if not self.cost_cfg.use_gpis:
+            return
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            x = state.to(self.device, self.dtype).unsqueeze(0)
+            u = action.to(self.device, self.dtype).unsqueeze(0)
+            pred = self.f(x, u)[0]
+        comp = self.components(torch.stack([state.to(pred), next_state.to(pred), pred]))
+        labels = dynamics_labels(
+            comp[0], comp[1], comp[2], self.gpis.cfg.gamma, self.gpis.cfg.delta,
+            self.gpis.cfg.min_pred_disp,
+        )
+        if self.visual is not None:
+            labels = clean_labels(labels, self.visual(comp[1].double().cpu().numpy()))
+        pts, lab = labels.points_and_labels()
+        t1 = time.perf_counter()
+        self.gpis.update(pts, lab)
+        self._obstacles = None
+        t2 = time.perf_counter()
+        self.diagnostics.update(
+            label_s=t1 - t0,
+            gpis_update_s=t2 - t1,
+            gpis_size=len(self.gpis),
+            lengthscale=self.gpis.lengthscale,
+            outputscale=self.gpis.outputscale,
+            noise=self.gpis.noise,
+            min_label=float(lab.min()),
+        )
+
+    def command(self, state: torch.Tensor) -> torch.Tensor:
+        state = self.check_state(state, self.nx)
+        t0 = time.perf_counter()
+        x = state.to(self.device, self.dtype)
+        self._x0 = x.reshape(1, 1, 1, self.nx)
+        cc = self.cost_cfg
+        if cc.use_gpis and len(self.gpis) > 0:
+            self._obstacle_set()
+            if cc.use_uncertainty and (self._t - 1) % cc.t_e == 0:
+                comp = self.components(x.unsqueeze(0))[0]  # (n, 3)
+                self._s = int(torch.argmin(self.gpis.posterior(comp).mean))
+        with torch.no_grad():
+            u = self.mppi.command(x)
+        terms = {
+            k: float((v * self.mppi.omega).sum()) for k, v in self._last_terms_batch.items()
+        }
+        self.last_terms = terms
+        self.diagnostics.update(
+            plan_s=time.perf_counter() - t0,
+            n_obstacles=0 if self._obstacles is None else int(self._obstacles[0].shape[0]),
+            component_s=self._s,
+            **{f"cost_{k}": v for k, v in terms.items()},
+        )
+        return u.detach()

@@ -1,0 +1,76 @@
+"""Each cost term on hand-made rollouts."""
+
+import math
+
+import torch
+
+from online_gpis.control.costs import collision_cost, exploration_cost, goal_cost, obstacle_cost
+
+
+def _traj(points):
+    # (T+1, 3) -> (1, T+1, 1, 3)
+    return torch.tensor(points, dtype=torch.float64).reshape(1, -1, 1, 3)
+
+
+def test_goal_cost_distance_and_eta_bonus():
+    traj = _traj([[0, 0, 0], [0.5, 0, 0], [0.99, 0, 0]])
+    goals = torch.tensor([[1.0, 0, 0]], dtype=torch.float64)
+    c = goal_cost(traj, goals, torch.tensor([0]), r_g=0.02, eta=1.0)
+    # t=1: d = 0.5; t=2: d = 0.01 < r_g -> 0.01 - 1
+    assert math.isclose(float(c), 0.5 + 0.01 - 1.0, rel_tol=1e-9)
+    c0 = goal_cost(traj, goals, torch.tensor([0]), r_g=0.02, eta=0.0)
+    assert math.isclose(float(c0), 0.51, rel_tol=1e-9)
+    # x_0 is not charged
+    assert math.isclose(float(goal_cost(traj[:, :1], goals, torch.tensor([0]), 0.02, 1.0)), 0.0)
+
+
+def test_goal_cost_bonus_needs_all_goal_components():
+    traj = torch.zeros(1, 2, 2, 3, dtype=torch.float64)
+    traj[0, 1, 1] = torch.tensor([1.0, 0, 0])
+    goals = torch.tensor([[0.0, 0, 0], [0.0, 0, 0]], dtype=torch.float64)
+    c = goal_cost(traj, goals, torch.tensor([0, 1]), r_g=0.1, eta=5.0)
+    assert math.isclose(float(c), 1.0)  # component 1 is 1 m away: no bonus
+
+
+def test_obstacle_cost_align_and_inverse_square():
+    o = torch.tensor([[1.0, 0, 0]], dtype=torch.float64)
+    grad = torch.tensor([[-1.0, 0, 0]], dtype=torch.float64)  # GPIS grows toward -x: inside is +x
+    toward = _traj([[0, 0, 0], [0.5, 0, 0]])  # moving +x, into the obstacle; d = 0.5
+    away = _traj([[0, 0, 0], [-0.5, 0, 0]])
+    side = _traj([[0, 0, 0], [0.0, 0.5, 0]])
+    diag = _traj([[0, 0, 0], [0.5, 0.5, 0]])
+    assert math.isclose(float(obstacle_cost(toward, o, grad)), 1 / 0.25, rel_tol=1e-9)
+    assert float(obstacle_cost(away, o, grad)) == 0.0
+    assert abs(float(obstacle_cost(side, o, grad))) < 1e-12
+    d2 = 0.5**2 + 0.5**2
+    assert math.isclose(float(obstacle_cost(diag, o, grad)), math.cos(math.pi / 4) / d2, rel_tol=1e-9)
+    # normalised by |O|: two copies of the same point give the same cost
+    two = obstacle_cost(toward, o.repeat(2, 1), grad.repeat(2, 1))
+    assert math.isclose(float(two), 4.0, rel_tol=1e-9)
+    empty = torch.zeros(0, 3, dtype=torch.float64)
+    assert float(obstacle_cost(toward, empty, empty)) == 0.0
+
+
+def test_collision_cost_counts_steps_and_components():
+    upper = torch.tensor([[[0.5, -0.1], [0.0, 0.3]], [[1.0, 1.0], [1.0, 1.0]]])  # (K=2, T=2, n=2)
+    c = collision_cost(upper, 1000.0)
+    assert c.tolist() == [2000.0, 0.0]
+
+
+def test_exploration_cost():
+    var = torch.tensor([[0.1, 0.2], [0.0, 0.0]])
+    assert torch.allclose(exploration_cost(var), torch.tensor([-0.3, 0.0]))
+
+
+def test_batched():
+    gen = torch.Generator().manual_seed(0)
+    traj = torch.randn(7, 5, 3, 3, generator=gen, dtype=torch.float64)
+    o = torch.randn(4, 3, generator=gen, dtype=torch.float64)
+    g = torch.randn(4, 3, generator=gen, dtype=torch.float64)
+    goals = torch.randn(1, 3, generator=gen, dtype=torch.float64)
+    idx = torch.tensor([1])
+    jo = obstacle_cost(traj, o, g)
+    jg = goal_cost(traj, goals, idx, 0.5, 1.0)
+    for k in range(7):
+        assert torch.isclose(jo[k], obstacle_cost(traj[k : k + 1], o, g)[0])
+        assert torch.isclose(jg[k], goal_cost(traj[k : k + 1], goals, idx, 0.5, 1.0)[0])
