@@ -1,0 +1,169 @@
+"""The ``online-gpis`` command: thin wrappers around :mod:`online_gpis.experiments`.
+
+    online-gpis run --task peg-t --method gpis --seed 0          one episode -> run folder
+    online-gpis sweep --tasks peg-u,peg-t --methods gpis --trials 30 --out results/peg
+    online-gpis table results/peg                                Table I (Markdown + CSV)
+    online-gpis figures results/peg                              comparison plots
+    online-gpis config --task peg-u --method gpis                print the resolved config
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from online_gpis.config import ConfigError, to_dict
+
+
+def _split(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="dotted config override, repeatable (e.g. --set mppi.horizon=25 --set gpis.zeta=0.9)",
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from online_gpis.experiments.run import make_config, run_episode
+
+    overrides = list(args.overrides)
+    if args.layout:
+        overrides.append(f"layout={args.layout}")
+    if args.max_steps:
+        overrides.append(f"max_steps={args.max_steps}")
+    cfg = make_config(args.task, args.method, args.seed, overrides)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) / f"{stamp}-{cfg.task}-{cfg.method}-s{cfg.seed}"
+    summary = run_episode(cfg, out, progress=not args.quiet)
+    verdict = "SUCCESS" if summary["success"] else "FAILURE"
+    print(
+        f"{verdict}: {cfg.task} / {cfg.method} / seed {cfg.seed} in {summary['steps']} control "
+        f"steps ({summary['wall_s']:.1f} s wall, controller median "
+        f"{summary['controller_median_s'] * 1e3:.1f} ms/step)"
+    )
+    print(f"run folder: {out}")
+    if summary.get("figure"):
+        print(f"figure: {out / summary['figure']}")
+    return 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    from online_gpis.experiments.run import make_config
+
+    cfg = make_config(args.task, args.method, args.seed, args.overrides)
+    print(json.dumps(to_dict(cfg), indent=2))
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from online_gpis.experiments.sweep import make_trials, run_sweep
+    from online_gpis.experiments.table import write_table
+
+    trials = make_trials(
+        _split(args.tasks), _split(args.methods), range(args.first_seed, args.first_seed + args.trials),
+        overrides=tuple(args.overrides),
+    )
+    rows = run_sweep(
+        trials, args.out, executor=args.executor, workers=args.workers, address=args.address,
+        progress=not args.quiet,
+    )
+    n_err = sum(1 for r in rows if r.get("status") == "error")
+    print(f"{len(rows)} trials finished in {args.out} ({n_err} errors)")
+    print(write_table(args.out))
+    return 0
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from online_gpis.experiments.table import write_table
+
+    if not Path(args.results).is_dir():
+        raise ConfigError(f"results folder {args.results} does not exist")
+    print(write_table(args.results))
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    from online_gpis.experiments.plots import plot_comparison
+    from online_gpis.experiments.table import collect
+
+    results = Path(args.results)
+    if not results.is_dir():
+        raise ConfigError(f"results folder {results} does not exist")
+    rows = collect(results)
+    if not rows:
+        raise ConfigError(f"no finished trials under {results}")
+    path = plot_comparison(rows, results / "comparison.png")
+    print(f"comparison: {path}")
+    figs = sorted(results.glob("*/*/seed-*/figure.png"))
+    print(f"per-trial Fig. 2 style plots: {len(figs)} (e.g. {figs[0]})" if figs else "")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from online_gpis.experiments.run import METHODS, TASK_IDS
+
+    parser = argparse.ArgumentParser(
+        prog="online-gpis",
+        description="Online GPIS obstacle modelling and avoidance with MPPI (Kumar & Berenson).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run one episode and write a run folder with a figure")
+    p.add_argument("--task", default="peg-t", choices=TASK_IDS)
+    p.add_argument("--method", default="gpis", choices=METHODS)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--layout", default=None, help="a layout YAML/JSON file (peg tasks)")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--out", default="runs/run", help="parent folder of the run folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_common(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("config", help="print the resolved config of a task and method")
+    p.add_argument("--task", default="peg-t", choices=TASK_IDS)
+    p.add_argument("--method", default="gpis", choices=METHODS)
+    p.add_argument("--seed", type=int, default=0)
+    _add_common(p)
+    p.set_defaults(func=cmd_config)
+
+    p = sub.add_parser("sweep", help="run task x method x seed trials, resumably, in parallel")
+    p.add_argument("--tasks", default="peg-u,peg-i,peg-t")
+    p.add_argument("--methods", default="gpis,gpis-no-uncertainty,tampc")
+    p.add_argument("--trials", type=int, default=30, help="seeds per (task, method)")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--out", default="results/peg")
+    p.add_argument("--executor", default="local", choices=["local", "ray"])
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
+    p.add_argument("--quiet", action="store_true")
+    _add_common(p)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("table", help="Table I from a results folder (writes table1.md/.csv)")
+    p.add_argument("results")
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("figures", help="comparison plots from a results folder")
+    p.add_argument("results")
+    p.set_defaults(func=cmd_figures)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        print(f"online-gpis {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

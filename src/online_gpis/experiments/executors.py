@@ -1,0 +1,198 @@
+"""Where sweep trials run: in this process, in a local process pool, or as Ray tasks.
+
+An executor maps a picklable function over items and yields results as they complete; it knows
+nothing about trials or files, so every executor produces the same trial folders (the function
+it runs, :func:`online_gpis.experiments.sweep.execute_trial`, writes them).
+
+>>> with make_executor("local", workers=2) as ex:
+...     for result in ex.imap_unordered(fn, items):
+...         ...
+
+Each worker process runs torch with one thread (``OMP_NUM_THREADS=1``), so ``workers``
+processes use about ``workers`` cores.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, Literal
+
+ExecutorName = Literal["local", "ray"]
+EXECUTORS: tuple[str, ...] = ("local", "ray")
+
+_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def init_worker() -> None:
+    """Initialise a worker process: one BLAS/OpenMP thread and one torch thread."""
+    for var in _THREAD_ENV:
+        os.environ[var] = "1"
+    try:
+        import torch
+    except ImportError:  # torch is a core dependency; tolerate its absence in bare workers
+        return
+    torch.set_num_threads(1)
+
+
+class Executor:
+    """Base class: a context manager that maps ``fn`` over items, yielding as completed.
+
+    Subclasses implement :meth:`imap_unordered`; ``fn`` and the items must be picklable for
+    anything but :class:`InProcessExecutor`.
+    """
+
+    name: str = "base"
+    workers: int = 1
+
+    def imap_unordered(
+        self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]]
+    ) -> Iterator[Any]:
+        """Yield ``fn(*item)`` for every item, in completion order."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release workers and connections."""
+
+    def info(self) -> dict[str, Any]:
+        """Plain description for ``sweep.json``."""
+        return {"name": self.name, "workers": self.workers}
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class InProcessExecutor(Executor):
+    """Runs items one after another in this process, torch limited to one thread meanwhile."""
+
+    name = "local"
+    workers = 1
+
+    def imap_unordered(
+        self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]]
+    ) -> Iterator[Any]:
+        try:
+            import torch
+        except ImportError:
+            torch = None  # type: ignore[assignment]
+        threads = torch.get_num_threads() if torch is not None else None
+        try:
+            if torch is not None:
+                torch.set_num_threads(1)
+            for item in items:
+                yield fn(*item)
+        finally:
+            if torch is not None and threads is not None:
+                torch.set_num_threads(threads)
+
+
+class LocalExecutor(Executor):
+    """A pool of ``workers`` spawned processes (:func:`init_worker` in each)."""
+
+    name = "local"
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool = cf.ProcessPoolExecutor(
+            max_workers=workers, mp_context=mp.get_context("spawn"), initializer=init_worker
+        )
+
+    def imap_unordered(
+        self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]]
+    ) -> Iterator[Any]:
+        futures = [self._pool.submit(fn, *item) for item in items]
+        try:
+            for fut in cf.as_completed(futures):
+                yield fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class RayExecutor(Executor):
+    """Ray tasks of one CPU each.
+
+    Connects with ``ray.init(address=address)``; with ``address=None`` and no Ray already
+    initialised in this process, starts a local instance with ``workers`` CPUs. A Ray session
+    that was already initialised (e.g. by the caller) is used as is and left running.
+    Trial folders are written by the Ray workers, so on a cluster ``out`` must be on a
+    shared filesystem.
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise ImportError(
+                "executor='ray' needs Ray: pip install 'online-gpis[ray]'"
+            ) from e
+        self._ray = ray
+        self.address = address
+        self._owns = False
+        if not ray.is_initialized():
+            env = {"env_vars": {v: "1" for v in _THREAD_ENV}}
+            if address is None:
+                ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env)
+            else:
+                ray.init(address=address, runtime_env=env)
+            self._owns = True
+        self.workers = int(ray.cluster_resources().get("CPU", workers))
+        self._remote = ray.remote(num_cpus=1)(_ray_call)
+
+    def imap_unordered(
+        self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]]
+    ) -> Iterator[Any]:
+        ray = self._ray
+        fn_ref = ray.put(fn)
+        pending = [self._remote.remote(fn_ref, *item) for item in items]
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(done[0])
+        finally:
+            for ref in pending:
+                ray.cancel(ref)
+
+    def info(self) -> dict[str, Any]:
+        return {"name": self.name, "workers": self.workers, "address": self.address}
+
+    def close(self) -> None:
+        if self._owns:
+            self._ray.shutdown()
+            self._owns = False
+
+
+def _ray_call(fn: Callable[..., Any], *args: Any) -> Any:
+    init_worker()
+    return fn(*args)
+
+
+def make_executor(name: str, workers: int = 1, address: str | None = None) -> Executor:
+    """Executor by name.
+
+    Args:
+        name: ``"local"`` (process pool; in-process when ``workers == 1``) or ``"ray"``.
+        workers: processes for ``local``; CPUs of a locally started Ray instance for ``ray``.
+        address: Ray cluster address (``"auto"``, ``"ray://host:10001"``); ``ray`` only.
+    """
+    if name not in EXECUTORS:
+        raise ValueError(f"unknown executor {name!r}; known: {list(EXECUTORS)}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if name == "ray":
+        return RayExecutor(workers, address)
+    if address is not None:
+        raise ValueError("address is only meaningful for executor='ray'")
+    return InProcessExecutor() if workers == 1 else LocalExecutor(workers)

@@ -1,0 +1,484 @@
+"""Run many trials (task x method x seed) into one results folder, resumably.
+
+Layout of a sweep folder ``out``::
+
+    out/sweep.json                       trial list, command, versions, executor (per invocation)
+    out/trials.csv                       one row per finished trial (from the summaries)
+    out/<task>/<method>/seed-<NNN>/      one finished trial: the trial function's files and
+        summary.json                     written last; its presence means "finished"
+        error.txt                        traceback, only for status "error"
+
+A trial runs in a hidden sibling ``out/<task>/<method>/.tmp-seed-<NNN>-<hex>/``; when it has
+returned (or raised), the sweep writes ``summary.json`` there and renames the folder into place
+in one ``os.rename``. A sweep killed at any moment therefore leaves finished trials intact and
+at most some ``.tmp-*`` folders, which never count and are removed at the next start. Running
+the same sweep again skips finished trials.
+
+>>> trials = make_trials(["peg-t"], ["gpis", "tampc"], seeds=30)
+>>> rows = run_sweep(trials, "runs/table1", executor="local", workers=2)
+
+The trial function has the signature ``trial_fn(spec: TrialSpec, out_dir: Path) -> dict`` and
+returns at least ``success`` (bool) and ``steps`` (int); it is given as a callable or as a
+``"module:function"`` string, resolved lazily (in the worker).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as dt
+import fcntl
+import importlib
+import importlib.metadata
+import json
+import math
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import traceback
+import uuid
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from online_gpis.config import ConfigError
+from online_gpis.experiments.executors import EXECUTORS, make_executor
+from online_gpis.experiments.table import SUMMARY_NAME, collect
+
+TrialFn = Callable[["TrialSpec", Path], dict]
+
+DEFAULT_TRIAL_FN = "online_gpis.experiments.run:run_trial"
+SWEEP_JSON = "sweep.json"
+ERROR_TXT = "error.txt"
+TMP_PREFIX = ".tmp-"
+LOCK_NAME = ".sweep.lock"
+#: Summary keys the trial function must return.
+REQUIRED_KEYS: tuple[str, ...] = ("success", "steps")
+_VERSION_PACKAGES = (
+    "online-gpis",
+    "numpy",
+    "scipy",
+    "torch",
+    "gpytorch",
+    "pytorch-mppi",
+    "pybullet",
+    "mujoco",
+    "dm-control",
+    "ray",
+)
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One episode of the sweep.
+
+    Args:
+        task: task id, e.g. ``"peg-t"``.
+        method: method id, e.g. ``"gpis"``.
+        seed: non-negative episode seed.
+        overrides: dotted config overrides for the run (``("mppi.horizon=25",)``).
+    """
+
+    task: str
+    method: str
+    seed: int
+    overrides: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("task", "method"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v or "/" in v or v.startswith("."):
+                raise ConfigError(f"{name}: {v!r} must be a non-empty name without '/'")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"seed: expected a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.overrides, tuple) or not all(
+            isinstance(o, str) and "=" in o for o in self.overrides
+        ):
+            raise ConfigError(f"overrides: expected a tuple of 'key=value', got {self.overrides!r}")
+
+    @property
+    def key(self) -> str:
+        """Relative trial folder, ``"<task>/<method>/seed-<NNN>"``."""
+        return f"{self.task}/{self.method}/seed-{self.seed:03d}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (overrides as a list)."""
+        return {
+            "task": self.task,
+            "method": self.method,
+            "seed": self.seed,
+            "overrides": list(self.overrides),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrialSpec:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            task=data["task"],
+            method=data["method"],
+            seed=int(data["seed"]),
+            overrides=tuple(data.get("overrides", ())),
+        )
+
+
+def make_trials(
+    tasks: Iterable[str],
+    methods: Iterable[str],
+    seeds: int | Iterable[int],
+    overrides: Sequence[str] = (),
+) -> list[TrialSpec]:
+    """The grid ``tasks x methods x seeds`` (``seeds=30`` means seeds 0..29)."""
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    ov = tuple(overrides)
+    return [
+        TrialSpec(task, method, seed, ov)
+        for task in tasks
+        for method in methods
+        for seed in seed_list
+    ]
+
+
+# --------------------------------------------------------------------------- helpers
+def resolve_trial_fn(trial_fn: str | TrialFn) -> TrialFn:
+    """A callable from ``"package.module:function"`` (imported now) or a callable itself."""
+    if callable(trial_fn):
+        return trial_fn
+    if not isinstance(trial_fn, str) or ":" not in trial_fn:
+        raise ValueError(f"trial_fn must be a callable or 'module:function', got {trial_fn!r}")
+    mod_name, _, attr = trial_fn.partition(":")
+    obj: Any = importlib.import_module(mod_name)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise TypeError(f"{trial_fn} is not callable")
+    return obj
+
+
+def _describe_fn(trial_fn: str | TrialFn) -> str:
+    if isinstance(trial_fn, str):
+        return trial_fn
+    return f"{getattr(trial_fn, '__module__', '?')}:{getattr(trial_fn, '__qualname__', '?')}"
+
+
+def _jsonable(v: Any) -> Any:
+    """Plain JSON values: numpy/torch scalars and arrays, paths, dataclasses, NaN -> None."""
+    if isinstance(v, bool | int | str) or v is None:
+        return v
+    if isinstance(v, float):
+        return None if math.isnan(v) or math.isinf(v) else v
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple | set | frozenset):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, Path):
+        return str(v)
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return _jsonable(dataclasses.asdict(v))
+    if hasattr(v, "tolist"):  # numpy / torch arrays and scalars
+        return _jsonable(v.tolist())
+    if hasattr(v, "item"):
+        return _jsonable(v.item())
+    return str(v)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write JSON durably: temp file, fsync, rename."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    with tmp.open("w") as f:
+        json.dump(_jsonable(data), f, indent=2, sort_keys=True)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+def read_summary(trial_dir: Path) -> dict[str, Any] | None:
+    """The trial's summary if it is finished, else ``None``."""
+    p = trial_dir / SUMMARY_NAME
+    if not p.is_file():
+        return None
+    with p.open() as f:
+        return json.load(f)
+
+
+# --------------------------------------------------------------------------- one trial
+def execute_trial(spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn) -> dict[str, Any]:
+    """Run one trial into ``out/<spec.key>`` atomically; return its summary.
+
+    Skips a finished trial (returns its stored summary). Otherwise runs ``trial_fn`` in a fresh
+    ``.tmp-`` sibling folder, records ``status`` ``"ok"`` or ``"error"`` (with the traceback in
+    the summary and ``error.txt``), writes ``summary.json`` last and renames the folder into
+    place. Exceptions of the trial function never escape; ``KeyboardInterrupt`` does.
+
+    Args:
+        spec: the trial.
+        out: sweep folder.
+        trial_fn: callable or ``"module:function"`` string.
+
+    Returns:
+        The summary dict as written to ``summary.json``.
+    """
+    out = Path(out)
+    final = out / spec.key
+    done = read_summary(final)
+    if done is not None:
+        return done
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.parent / f"{TMP_PREFIX}{final.name}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+
+    summary: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    try:
+        fn = resolve_trial_fn(trial_fn)
+        result = fn(spec, tmp)
+        if not isinstance(result, dict):
+            raise TypeError(f"trial_fn returned {type(result).__name__}, expected a dict")
+        missing = [k for k in REQUIRED_KEYS if k not in result]
+        if missing:
+            raise KeyError(f"trial_fn result lacks required key(s) {missing}")
+        summary.update(result)
+        summary["status"] = "ok"
+    except Exception as e:
+        tb = traceback.format_exc()
+        (tmp / ERROR_TXT).write_text(tb)
+        summary.update(
+            status="error",
+            error=f"{type(e).__name__}: {e}",
+            traceback=tb,
+            success=None,
+            steps=None,
+        )
+    elapsed = time.perf_counter() - t0
+    summary.setdefault("wall_s", elapsed)
+    if summary["status"] == "error":
+        summary["wall_s"] = elapsed
+    # The spec is authoritative for the identity of the trial.
+    summary.update(spec.to_dict())
+    summary.update(
+        key=spec.key,
+        trial_fn=_describe_fn(trial_fn),
+        finished_at=_now(),
+        host=socket.gethostname(),
+        pid=os.getpid(),
+    )
+    _write_json(tmp / SUMMARY_NAME, summary)
+    _fsync_dir(tmp)
+    if final.exists():
+        existing = read_summary(final)
+        if existing is not None:  # finished concurrently elsewhere: keep the first
+            shutil.rmtree(tmp, ignore_errors=True)
+            return existing
+        shutil.rmtree(final)  # a folder without summary.json never counts
+    os.rename(tmp, final)
+    _fsync_dir(final.parent)
+    return read_summary(final) or summary
+
+
+# --------------------------------------------------------------------------- the sweep
+def remove_stale_tmp(out: Path) -> list[Path]:
+    """Delete ``.tmp-*`` trial folders left by a killed sweep; return what was removed."""
+    removed = []
+    for p in sorted(out.glob(f"*/*/{TMP_PREFIX}*")):
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+@contextlib.contextmanager
+def _sweep_lock(out: Path) -> Iterator[None]:
+    """Exclusive lock on ``out`` so two sweeps never share (and clean) one folder.
+
+    The kernel drops the lock when the process dies, even by SIGKILL.
+    """
+    with (out / LOCK_NAME).open("w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RuntimeError(f"another sweep is running in {out}") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _git_sha() -> str | None:
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10
+        )
+        if sha.returncode != 0:
+            return None
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def versions() -> dict[str, str | None]:
+    """Python, platform and installed versions of the packages a run depends on."""
+    v: dict[str, str | None] = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for pkg in _VERSION_PACKAGES:
+        try:
+            v[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            v[pkg] = None
+    return v
+
+
+def _write_sweep_json(
+    out: Path,
+    trials: Sequence[TrialSpec],
+    invocation: dict[str, Any],
+) -> dict[str, Any]:
+    """Merge this invocation into ``out/sweep.json`` (trial union, invocation history)."""
+    path = out / SWEEP_JSON
+    data: dict[str, Any] = {"trials": [], "invocations": []}
+    if path.is_file():
+        with path.open() as f:
+            data = json.load(f)
+    known = {TrialSpec.from_dict(t).key: t for t in data.get("trials", [])}
+    for t in trials:
+        known.setdefault(t.key, t.to_dict())
+    data["trials"] = [known[k] for k in sorted(known)]
+    invocations = [i for i in data.get("invocations", []) if i.get("id") != invocation["id"]]
+    data["invocations"] = invocations + [invocation]
+    _write_json(path, data)
+    return data
+
+
+def _check_trials(trials: Sequence[TrialSpec], out: Path) -> None:
+    keys: dict[str, TrialSpec] = {}
+    for t in trials:
+        if not isinstance(t, TrialSpec):
+            raise TypeError(f"expected TrialSpec, got {t!r}")
+        if t.key in keys and keys[t.key] != t:
+            raise ConfigError(f"two trials share the folder {t.key}: {keys[t.key]} and {t}")
+        keys[t.key] = t
+    for t in keys.values():
+        done = read_summary(out / t.key)
+        if done is not None and tuple(done.get("overrides", ())) != t.overrides:
+            raise ConfigError(
+                f"{t.key} is finished with overrides {done.get('overrides')}, but this sweep "
+                f"asks for {list(t.overrides)}; use another output folder"
+            )
+
+
+def run_sweep(
+    trials: Sequence[TrialSpec],
+    out: str | Path,
+    trial_fn: str | TrialFn = DEFAULT_TRIAL_FN,
+    executor: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    progress: bool = True,
+    meta: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Run every unfinished trial of ``trials`` into ``out``; return all their summaries.
+
+    Args:
+        trials: the trials; keys (``task/method/seed-NNN``) must be unique.
+        out: sweep folder (created).
+        trial_fn: ``trial_fn(spec, out_dir) -> dict`` as a picklable callable or a
+            ``"module:function"`` string (default: the episode runner).
+        executor: ``"local"`` (spawned process pool; in-process for one worker) or ``"ray"``.
+        workers: parallel trials for ``local``; CPUs of a locally started Ray instance.
+        address: Ray cluster address (``None``: use the current Ray session or start one).
+        progress: show a tqdm bar with ETA over all trials (finished ones count as done).
+        meta: extra JSON-able description of the run (resolved config, CLI options) for
+            ``sweep.json``.
+
+    Returns:
+        One summary per trial, in the order of ``trials``; ``status`` is ``"ok"`` or
+        ``"error"``. ``out/trials.csv`` and ``out/sweep.json`` are up to date on return.
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; known: {list(EXECUTORS)}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    out = Path(out)
+    trials = list(dict.fromkeys(trials))  # drop exact duplicates, keep order
+    out.mkdir(parents=True, exist_ok=True)
+    if isinstance(trial_fn, str):
+        resolve_trial_fn(trial_fn)  # fail fast on a bad name, before any worker starts
+    _check_trials(trials, out)
+
+    with _sweep_lock(out):
+        remove_stale_tmp(out)
+        results: dict[str, dict[str, Any]] = {}
+        todo: list[TrialSpec] = []
+        for t in trials:
+            done = read_summary(out / t.key)
+            if done is None:
+                todo.append(t)
+            else:
+                results[t.key] = done
+
+        invocation: dict[str, Any] = {
+            "id": uuid.uuid4().hex,
+            "started_at": _now(),
+            "finished_at": None,
+            "command": list(sys.argv),
+            "cwd": os.getcwd(),
+            "host": socket.gethostname(),
+            "trial_fn": _describe_fn(trial_fn),
+            "executor": {"name": executor, "workers": workers, "address": address},
+            "n_trials": len(trials),
+            "n_skipped": len(results),
+            "meta": meta or {},
+            "git": _git_sha(),
+            "versions": versions(),
+        }
+        _write_sweep_json(out, trials, invocation)
+
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(trials), initial=len(results), unit="trial", desc="sweep")
+        n_err = sum(r.get("status") != "ok" for r in results.values())
+        try:
+            if todo:
+                with make_executor(executor, workers, address) as ex:
+                    invocation["executor"] = ex.info()
+                    items = [(t, str(out), trial_fn) for t in todo]
+                    for summary in ex.imap_unordered(execute_trial, items):
+                        results[summary["key"]] = summary
+                        n_err += summary.get("status") != "ok"
+                        if bar is not None:
+                            bar.set_postfix(errors=n_err, last=summary["key"], refresh=False)
+                            bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            invocation["finished_at"] = _now()
+            invocation["n_run"] = len(results) - invocation["n_skipped"]
+            _write_sweep_json(out, trials, invocation)
+            collect(out)  # regenerates trials.csv
+    return [results[t.key] for t in trials]

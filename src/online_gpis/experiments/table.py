@@ -1,0 +1,357 @@
+"""Table I from run folders: collect trial summaries, aggregate, compare with the paper.
+
+Everything here reads only the files a sweep wrote (``<out>/<task>/<method>/seed-<NNN>/
+summary.json``), so tables are regenerated from run folders alone:
+
+>>> rows = collect("runs/table1")            # also rewrites runs/table1/trials.csv
+>>> table = make_table(rows)                 # one dict per (task, method)
+>>> print(write_table("runs/table1"))        # table1.md + table1.csv, returns the markdown
+
+Statistics: success rate with a 95% Wilson score interval over the trials that finished
+without error; control steps of the successful trials as mean and 95% t-interval half-width.
+Trials whose ``status`` is ``"error"`` are counted in their own column and excluded from both.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from online_gpis.experiments.paper import PAPER_TRIALS, order_key, paper_result
+
+SUMMARY_NAME = "summary.json"
+TRIALS_CSV = "trials.csv"
+#: Leading columns of ``trials.csv``; any other summary key follows alphabetically.
+TRIAL_COLUMNS: tuple[str, ...] = (
+    "key",
+    "task",
+    "method",
+    "seed",
+    "status",
+    "success",
+    "steps",
+    "wall_s",
+    "overrides",
+    "error",
+)
+#: Summary keys too long for a CSV cell (kept in summary.json / error.txt).
+_CSV_EXCLUDE = frozenset({"traceback"})
+
+TABLE_COLUMNS: tuple[str, ...] = (
+    "task",
+    "method",
+    "n",
+    "n_errors",
+    "n_valid",
+    "n_success",
+    "success_rate",
+    "success_lo",
+    "success_hi",
+    "steps_mean",
+    "steps_ci",
+    "steps_n",
+    "paper_success",
+    "paper_success_lo",
+    "paper_success_hi",
+    "paper_steps_mean",
+    "paper_steps_ci",
+)
+
+
+# --------------------------------------------------------------------------- statistics
+def _z(confidence: float) -> float:
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    return float(stats.norm.ppf(0.5 + confidence / 2.0))
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion ``k / n``.
+
+    With ``p = k / n`` and ``z`` the two-sided normal quantile,
+    ``(p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n)``.
+
+    Args:
+        k: successes, ``0 <= k <= n``.
+        n: trials.
+        confidence: two-sided coverage, e.g. 0.95.
+
+    Returns:
+        ``(lo, hi)`` in [0, 1]; ``(nan, nan)`` when ``n == 0``.
+    """
+    if n < 0 or k < 0 or k > n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    if n == 0:
+        return (math.nan, math.nan)
+    z = _z(confidence)
+    p = k / n
+    denom = 1.0 + z * z / n
+    center = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n))
+    # At k = 0 (k = n) the lower (upper) bound is exactly 0 (1); avoid rounding residue.
+    lo = 0.0 if k == 0 else max(0.0, center - half)
+    hi = 1.0 if k == n else min(1.0, center + half)
+    return (lo, hi)
+
+
+def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float]:
+    """Mean and t-distribution confidence half-width of ``values``.
+
+    ``half = t_{(1+c)/2, n-1} · s / sqrt(n)`` with ``s`` the sample standard deviation (ddof 1).
+
+    Args:
+        values: ``(n,)`` samples.
+        confidence: two-sided coverage, e.g. 0.95.
+
+    Returns:
+        ``(mean, half_width)``; ``(nan, nan)`` for no values and ``(x, nan)`` for one.
+    """
+    _z(confidence)  # validates
+    x = np.asarray(list(values), dtype=float)
+    n = x.size
+    if n == 0:
+        return (math.nan, math.nan)
+    mean = float(x.mean())
+    if n == 1:
+        return (mean, math.nan)
+    s = float(x.std(ddof=1))
+    t = float(stats.t.ppf(0.5 + confidence / 2.0, n - 1))
+    return (mean, t * s / math.sqrt(n))
+
+
+# --------------------------------------------------------------------------- collecting
+def _summary_paths(out: Path) -> list[Path]:
+    """Every finished trial's summary.json under ``out``, skipping hidden (``.tmp-``) dirs and
+    summaries nested inside another trial's folder."""
+    found: list[Path] = []
+    for p in sorted(out.rglob(SUMMARY_NAME)):
+        rel = p.relative_to(out)
+        if any(part.startswith(".") for part in rel.parts):
+            continue
+        found.append(p)
+    trial_dirs = {p.parent for p in found}
+    return [p for p in found if not any(a in trial_dirs for a in p.parent.parents)]
+
+
+def _csv_cell(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, dict | list | tuple):
+        return json.dumps(v, sort_keys=True)
+    return v
+
+
+def write_trials_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Write trial summaries as a CSV (nested values JSON-encoded, tracebacks left out)."""
+    path = Path(path)
+    extra = sorted({k for r in rows for k in r} - set(TRIAL_COLUMNS) - _CSV_EXCLUDE)
+    columns = list(TRIAL_COLUMNS) + extra
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({c: _csv_cell(r.get(c)) for c in columns})
+    tmp.replace(path)
+    return path
+
+
+def collect(out: str | Path, write_csv: bool = True) -> list[dict[str, Any]]:
+    """Read every finished trial's ``summary.json`` under the results folder ``out``.
+
+    A trial counts as finished iff its summary.json exists; in-progress or killed trials live
+    in hidden ``.tmp-*`` folders and are ignored.
+
+    Args:
+        out: results folder of a sweep (or any folder above several).
+        write_csv: also (re)write ``out/trials.csv`` from the rows.
+
+    Returns:
+        One dict per trial, sorted by task and method (paper order) then seed, each with a
+        ``dir`` entry: the trial folder relative to ``out``.
+    """
+    out = Path(out)
+    rows: list[dict[str, Any]] = []
+    for p in _summary_paths(out):
+        with p.open() as f:
+            row = json.load(f)
+        if not isinstance(row, dict):
+            continue
+        row["dir"] = str(p.parent.relative_to(out))
+        rows.append(row)
+    rows.sort(
+        key=lambda r: (
+            *order_key(str(r.get("task", "")), str(r.get("method", ""))),
+            int(r.get("seed", 0) or 0),
+            r["dir"],
+        )
+    )
+    if write_csv and out.is_dir():
+        write_trials_csv(rows, out / TRIALS_CSV)
+    return rows
+
+
+# --------------------------------------------------------------------------- aggregating
+def _is_error(row: dict[str, Any]) -> bool:
+    return row.get("status", "ok") != "ok"
+
+
+def make_table(
+    rows: Iterable[dict[str, Any]],
+    confidence: float = 0.95,
+    include_paper_only: bool = False,
+) -> list[dict[str, Any]]:
+    """Aggregate trial summaries per ``(task, method)`` beside the paper's Table I.
+
+    Args:
+        rows: trial summaries (:func:`collect`), each with ``task``, ``method``, ``status`` and,
+            when ``status == "ok"``, ``success`` (bool) and ``steps`` (int).
+        confidence: coverage of the success (Wilson) and steps (t) intervals.
+        include_paper_only: also emit paper entries we have no trial for (``n == 0``).
+
+    Returns:
+        One dict per (task, method), keys :data:`TABLE_COLUMNS`: ``n`` trials, ``n_errors``
+        (excluded from the statistics), ``n_valid = n - n_errors``, ``n_success``,
+        ``success_rate`` with Wilson ``success_lo``/``success_hi``, ``steps_mean`` and
+        ``steps_ci`` (half-width) over the ``steps_n`` successful trials, and the paper's
+        ``paper_success`` (Wilson bounds for its 30 trials), ``paper_steps_mean``,
+        ``paper_steps_ci``; missing values are ``None``.
+    """
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((str(r["task"]), str(r["method"])), []).append(r)
+    if include_paper_only:
+        from online_gpis.experiments.paper import TABLE1
+
+        for p in TABLE1:
+            groups.setdefault((p.task, p.method), [])
+
+    def nan_to_none(x: float) -> float | None:
+        return None if x is None or math.isnan(x) else x
+
+    table: list[dict[str, Any]] = []
+    for task, method in sorted(groups, key=lambda tm: order_key(*tm)):
+        trials = groups[(task, method)]
+        valid = [r for r in trials if not _is_error(r)]
+        successes = [r for r in valid if bool(r.get("success"))]
+        lo, hi = wilson_interval(len(successes), len(valid), confidence)
+        steps = [float(r["steps"]) for r in successes if r.get("steps") is not None]
+        mean, half = t_interval(steps, confidence)
+        paper = paper_result(task, method)
+        if paper is not None:
+            plo, phi = wilson_interval(paper.n_success, PAPER_TRIALS, confidence)
+        table.append(
+            {
+                "task": task,
+                "method": method,
+                "n": len(trials),
+                "n_errors": len(trials) - len(valid),
+                "n_valid": len(valid),
+                "n_success": len(successes),
+                "success_rate": len(successes) / len(valid) if valid else None,
+                "success_lo": nan_to_none(lo),
+                "success_hi": nan_to_none(hi),
+                "steps_mean": nan_to_none(mean),
+                "steps_ci": nan_to_none(half),
+                "steps_n": len(steps),
+                "paper_success": paper.success if paper else None,
+                "paper_success_lo": plo if paper else None,
+                "paper_success_hi": phi if paper else None,
+                "paper_steps_mean": paper.steps_mean if paper else None,
+                "paper_steps_ci": paper.steps_ci if paper else None,
+            }
+        )
+    return table
+
+
+# --------------------------------------------------------------------------- formatting
+def _fmt_steps(mean: float | None, ci: float | None) -> str:
+    if mean is None:
+        return "-"
+    if ci is None:
+        return f"{mean:.1f}"
+    return f"{mean:.1f} ± {ci:.1f}"
+
+
+def format_markdown(table: Sequence[dict[str, Any]], confidence: float = 0.95) -> str:
+    """Markdown rendering of :func:`make_table` output, ours beside the paper's values."""
+    pct = f"{confidence * 100:g}%"
+    lines = [
+        "# Table I: success rate and control steps (given success)",
+        "",
+        f"| Task | Method | Trials | Errors | Success [{pct} Wilson] | Paper success "
+        f"| Steps given success (mean ± {pct} CI) | Paper steps |",
+        "|---|---|---:|---:|---|---:|---|---|",
+    ]
+    for r in table:
+        if r["success_rate"] is None:
+            ours = "-"
+        else:
+            ours = f"{r['success_rate']:.2f} [{r['success_lo']:.2f}, {r['success_hi']:.2f}]"
+            ours += f" ({r['n_success']}/{r['n_valid']})"
+        paper_s = "-" if r["paper_success"] is None else f"{r['paper_success']:.2f}"
+        paper_steps = (
+            "-"
+            if r["paper_success"] is None
+            else _fmt_steps(r["paper_steps_mean"], r["paper_steps_ci"])
+        )
+        steps = _fmt_steps(r["steps_mean"], r["steps_ci"])
+        if r["steps_n"] == 1:
+            steps += " (1 trial, no CI)"
+        lines.append(
+            f"| {r['task']} | {r['method']} | {r['n']} | {r['n_errors']} | {ours} | {paper_s} "
+            f"| {steps} | {paper_steps} |"
+        )
+    n_err = sum(r["n_errors"] for r in table)
+    lines += [
+        "",
+        f"Success: fraction of trials that finished without error, with a {pct} Wilson score "
+        f"interval. Steps: mean over successful trials with a {pct} t-distribution half-width. "
+        "Paper values are from Table I of the paper (30 trials each).",
+        "",
+        f"Trials with status error ({n_err} in total) are counted in the Errors column and "
+        "excluded from the success rate and step statistics.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_table_csv(table: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Write :func:`make_table` output as CSV (``None`` becomes an empty cell)."""
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(TABLE_COLUMNS))
+        w.writeheader()
+        for r in table:
+            w.writerow({c: _csv_cell(r.get(c)) for c in TABLE_COLUMNS})
+    return path
+
+
+def write_table(
+    out_dir: str | Path,
+    rows: Sequence[dict[str, Any]] | None = None,
+    confidence: float = 0.95,
+) -> str:
+    """Write ``table1.md`` and ``table1.csv`` into ``out_dir``; return the markdown.
+
+    Args:
+        out_dir: results folder; its trials are collected when ``rows`` is not given.
+        rows: trial summaries to aggregate instead of collecting ``out_dir``.
+        confidence: interval coverage.
+    """
+    out_dir = Path(out_dir)
+    if rows is None:
+        rows = collect(out_dir)
+    table = make_table(rows, confidence)
+    md = format_markdown(table, confidence)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "table1.md").write_text(md)
+    write_table_csv(table, out_dir / "table1.csv")
+    return md

@@ -1,0 +1,316 @@
+"""Sweep runner: atomic trial folders, resume, crash records, SIGKILL safety, executors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from online_gpis.config import ConfigError
+from online_gpis.experiments.sweep import (
+    SWEEP_JSON,
+    TrialSpec,
+    execute_trial,
+    make_trials,
+    resolve_trial_fn,
+    run_sweep,
+)
+from online_gpis.experiments.table import collect
+
+# Summary fields that legitimately differ between otherwise identical runs.
+VOLATILE = {"wall_s", "finished_at", "host", "pid"}
+
+
+def _sweep_root(out_dir: Path) -> Path:
+    # out_dir is <out>/<task>/<method>/.tmp-seed-NNN-xxxx
+    return out_dir.parents[2]
+
+
+def _count_call(spec: TrialSpec, out_dir: Path) -> None:
+    calls = _sweep_root(out_dir) / "calls"
+    calls.mkdir(exist_ok=True)
+    name = f"{spec.task}_{spec.method}_{spec.seed}_{uuid.uuid4().hex}"
+    (calls / name).write_text("")
+
+
+def calls_by_key(out: Path) -> dict[tuple[str, str, int], int]:
+    counts: dict[tuple[str, str, int], int] = {}
+    for p in (out / "calls").glob("*"):
+        task, method, seed, _ = p.name.split("_")
+        k = (task, method, int(seed))
+        counts[k] = counts.get(k, 0) + 1
+    return counts
+
+
+def _write_trial(spec: TrialSpec, out_dir: Path) -> dict:
+    """Deterministic files and result for ``spec``."""
+    (out_dir / "config.json").write_text(json.dumps(spec.to_dict(), sort_keys=True))
+    steps = 10 + spec.seed
+    rows = "\n".join(f"{i},{0.5 * i}" for i in range(steps))
+    (out_dir / "steps.csv").write_text("step,cost\n" + rows + "\n")
+    return {
+        "success": spec.seed % 3 != 0,
+        "steps": steps,
+        "wall_s": 0.0,
+        "task": spec.task,
+        "method": spec.method,
+        "seed": spec.seed,
+    }
+
+
+def counting_trial(spec: TrialSpec, out_dir: Path) -> dict:
+    """Deterministic trial that counts its calls."""
+    _count_call(spec, out_dir)
+    return _write_trial(spec, out_dir)
+
+
+def crashing_trial(spec: TrialSpec, out_dir: Path) -> dict:
+    """Raises for seed 1, like :func:`counting_trial` otherwise."""
+    _count_call(spec, out_dir)
+    if spec.seed == 1:
+        raise ValueError(f"boom in {spec.key}")
+    return _write_trial(spec, out_dir)
+
+
+def bad_result_trial(spec: TrialSpec, out_dir: Path) -> dict:
+    return {"steps": 3}  # no "success"
+
+
+def _tree(out: Path) -> dict[str, object]:
+    """Relative path -> content of every trial file (summaries without volatile keys)."""
+    files: dict[str, object] = {}
+    for p in sorted(out.glob("*/*/seed-*/**/*")):
+        if not p.is_file():
+            continue
+        rel = str(p.relative_to(out))
+        if p.name == "summary.json":
+            s = json.loads(p.read_text())
+            files[rel] = {k: v for k, v in s.items() if k not in VOLATILE}
+        else:
+            files[rel] = p.read_bytes()
+    return files
+
+
+def test_trial_spec_key_and_validation() -> None:
+    t = TrialSpec("peg-t", "gpis", 3)
+    assert t.key == "peg-t/gpis/seed-003"
+    assert TrialSpec.from_dict(t.to_dict()) == t
+    with pytest.raises(ConfigError):
+        TrialSpec("peg/t", "gpis", 0)
+    with pytest.raises(ConfigError):
+        TrialSpec("peg-t", "gpis", -1)
+    with pytest.raises(ConfigError):
+        TrialSpec("peg-t", "gpis", 0, ("no-equals",))
+    assert len(make_trials(["a", "b"], ["m"], 3)) == 6
+
+
+def test_resolve_trial_fn_by_name() -> None:
+    fn = resolve_trial_fn("test_sweep:counting_trial")
+    assert fn.__name__ == "counting_trial"
+    with pytest.raises(ValueError):
+        resolve_trial_fn("no_colon")
+
+
+def test_atomic_write_and_resume(tmp_path: Path) -> None:
+    trials = make_trials(["peg-t"], ["gpis", "tampc"], 3)
+    rows = run_sweep(trials, tmp_path, trial_fn=counting_trial, progress=False)
+    assert [r["key"] for r in rows] == [t.key for t in trials]
+    assert all(r["status"] == "ok" for r in rows)
+    for t in trials:
+        d = tmp_path / t.key
+        assert (d / "summary.json").is_file()
+        assert (d / "steps.csv").is_file()
+    assert not list(tmp_path.glob("*/*/.tmp-*"))
+    assert sum(calls_by_key(tmp_path).values()) == 6
+
+    before = _tree(tmp_path)
+    again = run_sweep(trials, tmp_path, trial_fn=counting_trial, progress=False)
+    assert sum(calls_by_key(tmp_path).values()) == 6  # nothing re-ran
+    assert again == rows
+    assert _tree(tmp_path) == before
+
+    meta = json.loads((tmp_path / SWEEP_JSON).read_text())
+    assert len(meta["trials"]) == 6
+    assert len(meta["invocations"]) == 2
+    assert meta["invocations"][1]["n_skipped"] == 6
+    assert "python" in meta["invocations"][0]["versions"]
+    csv_lines = (tmp_path / "trials.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("key,task,method,seed,status,success,steps,wall_s")
+    assert len(csv_lines) == 7
+
+    # A larger sweep in the same folder runs only the new trials.
+    more = make_trials(["peg-t"], ["gpis", "tampc"], 4)
+    run_sweep(more, tmp_path, trial_fn=counting_trial, progress=False)
+    assert sum(calls_by_key(tmp_path).values()) == 8
+    assert len(collect(tmp_path)) == 8
+
+
+def test_conflicting_overrides_refused(tmp_path: Path) -> None:
+    run_sweep([TrialSpec("peg-t", "gpis", 0)], tmp_path, trial_fn=counting_trial, progress=False)
+    with pytest.raises(ConfigError, match="overrides"):
+        run_sweep(
+            [TrialSpec("peg-t", "gpis", 0, ("mppi.horizon=5",))],
+            tmp_path,
+            trial_fn=counting_trial,
+            progress=False,
+        )
+    with pytest.raises(ConfigError, match="share the folder"):
+        run_sweep(
+            [TrialSpec("peg-t", "gpis", 1), TrialSpec("peg-t", "gpis", 1, ("a=1",))],
+            tmp_path,
+            trial_fn=counting_trial,
+            progress=False,
+        )
+
+
+def test_crash_recorded_and_sweep_continues(tmp_path: Path) -> None:
+    trials = make_trials(["rope"], ["gpis"], 3)
+    rows = run_sweep(trials, tmp_path, trial_fn=crashing_trial, progress=False)
+    status = {r["seed"]: r["status"] for r in rows}
+    assert status == {0: "ok", 1: "error", 2: "ok"}
+    err = rows[1]
+    assert "ValueError: boom in rope/gpis/seed-001" in err["error"]
+    assert "Traceback" in err["traceback"] and "crashing_trial" in err["traceback"]
+    d = tmp_path / "rope/gpis/seed-001"
+    assert "boom" in (d / "error.txt").read_text()
+    assert json.loads((d / "summary.json").read_text())["status"] == "error"
+    # An error is finished: it is not retried.
+    run_sweep(trials, tmp_path, trial_fn=crashing_trial, progress=False)
+    assert sum(calls_by_key(tmp_path).values()) == 3
+
+
+def test_result_without_required_keys_is_an_error(tmp_path: Path) -> None:
+    s = execute_trial(TrialSpec("peg-u", "gpis", 0), tmp_path, bad_result_trial)
+    assert s["status"] == "error" and "success" in s["error"]
+
+
+def test_stale_tmp_removed_and_ignored(tmp_path: Path) -> None:
+    stale = tmp_path / "peg-i/gpis/.tmp-seed-000-deadbeef"
+    stale.mkdir(parents=True)
+    (stale / "summary.json").write_text(json.dumps({"task": "peg-i", "method": "gpis"}))
+    assert collect(tmp_path) == []  # a .tmp folder never counts
+    run_sweep([TrialSpec("peg-i", "gpis", 0)], tmp_path, trial_fn=counting_trial, progress=False)
+    assert not stale.exists()
+    assert len(collect(tmp_path)) == 1
+
+
+def test_two_workers_match_one_worker(tmp_path: Path) -> None:
+    trials = make_trials(["peg-u"], ["gpis", "tampc"], 2)
+    one = tmp_path / "one"
+    two = tmp_path / "two"
+    run_sweep(trials, one, trial_fn=crashing_trial, workers=1, progress=False)
+    rows = run_sweep(trials, two, trial_fn=crashing_trial, workers=2, progress=False)
+    assert [r["key"] for r in rows] == [t.key for t in trials]
+    assert _tree(one) == _tree(two)
+    pids = {json.loads((two / t.key / "summary.json").read_text())["pid"] for t in trials}
+    assert os.getpid() not in pids  # ran in worker processes
+
+
+SLOW_TRIAL = '''
+import json, time
+from pathlib import Path
+
+def slow_trial(spec, out_dir):
+    """Writes part1, sleeps, writes part2: a kill in between leaves a half trial."""
+    out_dir = Path(out_dir)
+    calls = out_dir.parents[2] / "calls"
+    calls.mkdir(exist_ok=True)
+    (calls / f"{spec.task}_{spec.method}_{spec.seed}_{out_dir.name}").write_text("")
+    (out_dir / "part1.txt").write_text("1")
+    time.sleep(0.4)
+    (out_dir / "part2.txt").write_text("2")
+    return {"success": True, "steps": spec.seed, "wall_s": 0.4}
+'''
+
+
+def test_sigkill_halfway_loses_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    helper = tmp_path / "helper"
+    helper.mkdir()
+    (helper / "slow_helper.py").write_text(textwrap.dedent(SLOW_TRIAL))
+    out = tmp_path / "out"
+    n = 8
+    script = textwrap.dedent(
+        f"""
+        from online_gpis.experiments.sweep import make_trials, run_sweep
+        run_sweep(make_trials(["peg-t"], ["gpis"], {n}), {str(out)!r},
+                  trial_fn="slow_helper:slow_trial", progress=False)
+        """
+    )
+    env = dict(os.environ, PYTHONPATH=str(helper), OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(out.glob("*/*/seed-*/summary.json"))) < 2:
+            assert proc.poll() is None, "sweep exited before it could be killed"
+            assert time.monotonic() < deadline, "sweep made no progress"
+            time.sleep(0.02)
+        time.sleep(0.2)  # land inside a trial
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+
+    finished = sorted(p.parent for p in out.glob("*/*/seed-*/summary.json"))
+    assert 2 <= len(finished) < n
+    for d in finished:  # every finished trial is whole
+        assert (d / "part1.txt").read_text() == "1"
+        assert (d / "part2.txt").read_text() == "2"
+    assert not [d for d in out.glob("*/*/seed-*") if not (d / "summary.json").exists()]
+    half = list(out.glob("*/*/.tmp-*"))
+    assert len(half) == 1 and (half[0] / "part1.txt").exists()  # the kill hit a trial
+    assert len(collect(out, write_csv=False)) == len(finished)
+    first_keys = {d.name for d in finished}
+
+    monkeypatch.syspath_prepend(str(helper))
+    rows = run_sweep(
+        make_trials(["peg-t"], ["gpis"], n), out, trial_fn="slow_helper:slow_trial",
+        progress=False,
+    )
+    assert [r["status"] for r in rows] == ["ok"] * n
+    assert not list(out.glob("*/*/.tmp-*"))
+    counts = calls_by_key(out)
+    for d in finished:  # finished before the kill: never re-run
+        assert counts[("peg-t", "gpis", int(d.name.split("-")[1]))] == 1
+    assert sum(counts.values()) <= n + 1  # at most the one trial the kill interrupted re-ran
+    assert len(collect(out)) == n
+    assert first_keys < {f"seed-{i:03d}" for i in range(n)}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_ray_executor_same_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'online-gpis[ray]')")
+    # Ray workers import this test module by name, so put its folder on their path.
+    here = str(Path(__file__).resolve().parent)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]))
+    trials = make_trials(["peg-u"], ["gpis", "tampc"], 2)
+    local = tmp_path / "local"
+    run_sweep(trials, local, trial_fn=crashing_trial, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        rows = run_sweep(
+            trials, tmp_path / "ray", trial_fn=crashing_trial, executor="ray", progress=False
+        )
+        assert ray.is_initialized()  # a session the caller started is left running
+    finally:
+        ray.shutdown()
+    assert [r["key"] for r in rows] == [t.key for t in trials]
+    assert _tree(local) == _tree(tmp_path / "ray")
+    meta = json.loads((tmp_path / "ray" / SWEEP_JSON).read_text())
+    assert meta["invocations"][-1]["executor"]["name"] == "ray"
+
+
+def test_unknown_executor(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown executor"):
+        run_sweep(
+            [TrialSpec("peg-t", "gpis", 0)], tmp_path, trial_fn=counting_trial,
+            executor="dask", progress=False,
+        )

@@ -1,0 +1,134 @@
+"""Table I statistics, collection from run folders, and the paper's values."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from online_gpis.experiments.paper import TABLE1, paper_result
+from online_gpis.experiments.table import (
+    collect,
+    format_markdown,
+    make_table,
+    t_interval,
+    wilson_interval,
+    write_table,
+)
+
+
+def test_wilson_28_of_30_by_hand() -> None:
+    # p = 28/30, z = 1.959964: denom = 1 + z^2/30 = 1.128049,
+    # center = (p + z^2/60) / denom = 0.884144,
+    # half = z/denom * sqrt(p(1-p)/30 + z^2/3600) = 0.097379.
+    lo, hi = wilson_interval(28, 30)
+    assert lo == pytest.approx(0.786765, abs=2e-6)
+    assert hi == pytest.approx(0.981523, abs=2e-6)
+
+
+def test_wilson_edges_by_hand() -> None:
+    # k = 0: upper bound z^2 / (n + z^2) = 3.841459 / 13.841459.
+    assert wilson_interval(0, 10) == (0.0, pytest.approx(0.277533, abs=1e-6))
+    assert wilson_interval(10, 10) == (pytest.approx(0.722467, abs=1e-6), 1.0)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
+
+
+def test_t_interval_by_hand() -> None:
+    # [1..5]: mean 3, s = sqrt(2.5), t_{0.975,4} = 2.776445, half = 2.776445 * sqrt(2.5/5).
+    mean, half = t_interval([1, 2, 3, 4, 5])
+    assert mean == 3.0
+    assert half == pytest.approx(1.963243, abs=1e-6)
+    # [95, 100, 110]: s = sqrt(175/3), t_{0.975,2} = 4.302653, half = 4.302653 * s / sqrt(3).
+    mean, half = t_interval([95, 100, 110])
+    assert mean == pytest.approx(101.666667, abs=1e-6)
+    assert half == pytest.approx(18.972915, abs=1e-5)
+    assert t_interval([7.0])[0] == 7.0 and math.isnan(t_interval([7.0])[1])
+    assert all(math.isnan(v) for v in t_interval([]))
+
+
+def _row(task: str, method: str, seed: int, success: bool | None, steps: int | None,
+         status: str = "ok") -> dict:
+    return {"task": task, "method": method, "seed": seed, "success": success, "steps": steps,
+            "status": status, "key": f"{task}/{method}/seed-{seed:03d}"}
+
+
+def _rows() -> list[dict]:
+    rows = [_row("peg-u", "gpis", i, True, 90 + i) for i in range(28)]
+    rows += [_row("peg-u", "gpis", 28 + i, False, 500) for i in range(2)]
+    rows += [_row("peg-u", "gpis", 30 + i, None, None, "error") for i in range(3)]
+    rows += [_row("peg-u", "tampc", i, i < 2, 200 + 10 * i) for i in range(4)]
+    rows += [_row("rope", "partial-sdf", 0, False, 500)]
+    rows += [_row("rope", "mystery", 0, True, 42)]  # not in the paper
+    return rows
+
+
+def test_make_table_counts_errors_apart() -> None:
+    table = make_table(_rows())
+    assert [(r["task"], r["method"]) for r in table] == [
+        ("peg-u", "gpis"), ("peg-u", "tampc"), ("rope", "partial-sdf"), ("rope", "mystery")
+    ]
+    g = table[0]
+    assert (g["n"], g["n_errors"], g["n_valid"], g["n_success"]) == (33, 3, 30, 28)
+    assert g["success_rate"] == pytest.approx(28 / 30)
+    assert (g["success_lo"], g["success_hi"]) == pytest.approx(wilson_interval(28, 30))
+    mean, half = t_interval([90 + i for i in range(28)])
+    assert g["steps_mean"] == pytest.approx(mean) and g["steps_ci"] == pytest.approx(half)
+    assert g["paper_success"] == 0.93 and g["paper_steps_mean"] == 95.4
+    assert g["paper_steps_ci"] == 16.9
+    sdf = table[2]
+    assert sdf["success_rate"] == 0.0 and sdf["steps_mean"] is None
+    assert sdf["paper_success"] == 0.0 and sdf["paper_steps_mean"] is None
+    assert table[3]["paper_success"] is None
+    full = make_table(_rows(), include_paper_only=True)
+    assert len(full) == len(TABLE1) + 1
+
+
+def test_markdown_has_paper_values_and_error_note() -> None:
+    md = format_markdown(make_table(_rows(), include_paper_only=True))
+    for p in TABLE1:
+        line = next(ln for ln in md.splitlines() if ln.startswith(f"| {p.task} | {p.method} |"))
+        assert f"{p.success:.2f}" in line
+        if p.steps_mean is not None:
+            assert f"{p.steps_mean:.1f} ± {p.steps_ci:.1f}" in line
+    assert "95.4 ± 16.9" in md and "345.5 ± 38.4" in md
+    assert "0.93 [0.79, 0.98] (28/30)" in md
+    assert "status error (3 in total)" in md and "excluded from the success rate" in md
+
+
+def test_paper_table_matches_paper() -> None:
+    assert len(TABLE1) == 13
+    assert paper_result("peg-i", "gpis-no-uncertainty").steps_mean is None
+    assert paper_result("rope", "tampc").success == 0.5
+    assert paper_result("peg-t", "partial-sdf") is None
+    assert paper_result("peg-u", "gpis").n_success == 28
+
+
+def test_collect_and_write_table(tmp_path: Path) -> None:
+    for r in _rows():
+        d = tmp_path / r["key"]
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps(r | {"traceback": "x\ny"}))
+    half = tmp_path / "peg-u/gpis/.tmp-seed-099-abcd"
+    half.mkdir()
+    (half / "summary.json").write_text(json.dumps(_row("peg-u", "gpis", 99, True, 1)))
+    (tmp_path / "peg-u/gpis/seed-100").mkdir()  # no summary: not finished
+
+    rows = collect(tmp_path)
+    assert len(rows) == len(_rows())
+    assert rows[0]["dir"] == "peg-u/gpis/seed-000"
+    with (tmp_path / "trials.csv").open() as f:
+        csv_rows = list(csv.DictReader(f))
+    assert len(csv_rows) == len(rows) and "traceback" not in csv_rows[0]
+
+    md = write_table(tmp_path)
+    assert (tmp_path / "table1.md").read_text() == md
+    assert "95.4 ± 16.9" in md
+    with (tmp_path / "table1.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert table[0]["task"] == "peg-u" and table[0]["n_errors"] == "3"
+    assert float(table[0]["paper_success"]) == 0.93
