@@ -28,7 +28,8 @@ def _episode(method: str, seed: int, steps: int = 150):
     ctrl.reset(xt)
     u = ctrl.command(xt)
     contacts = 0
-    for t in range(steps):
+    t = 0
+    for t in range(steps):  # noqa: B007 - t is the step count after the loop
         x2, _, term, trunc, info = env.step(u.numpy())
         x2t = torch.tensor(x2)
         ctrl.observe(xt, u, x2t)

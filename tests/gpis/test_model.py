@@ -10,7 +10,6 @@ from online_gpis.gpis.model import GPIS, GPISConfig
 from online_gpis.gpis.prior import ConstantPrior
 
 
-
 @pytest.fixture(autouse=True)
 def _float64():
     old = torch.get_default_dtype()

@@ -217,7 +217,7 @@ def run_episode(
     """Run one episode; write the run folder if ``out_dir`` is given. Returns the summary."""
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
+    np.random.seed(cfg.seed)  # noqa: NPY002 - seeds any legacy global-RNG user (e.g. libraries)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

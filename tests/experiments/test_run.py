@@ -1,0 +1,68 @@
+"""The episode runner: run folder contents, determinism, config errors, CLI."""
+
+import csv
+import json
+
+import pytest
+
+from online_gpis.config import ConfigError
+from online_gpis.experiments.run import make_config, run_episode
+
+
+def _steps(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_run_folder_is_self_describing(tmp_path):
+    cfg = make_config("point", "gpis", 0, ["mppi.samples=400", "max_steps=120"])
+    s = run_episode(cfg, tmp_path / "a", progress=False)
+    files = {p.name for p in (tmp_path / "a").iterdir()}
+    assert {"config.json", "steps.csv", "summary.json", "gpis.npz", "figure.png"} <= files
+    conf = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert conf["config"]["mppi"]["samples"] == 400 and "torch" in conf["versions"]
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(s, default=float))
+    rows = _steps(tmp_path / "a" / "steps.csv")
+    assert len(rows) == s["steps"]
+    assert {"x0", "u0", "in_contact", "gpis_size", "plan_s", "gpis_update_s", "cost_J_g"} <= set(rows[0])
+    assert s["success"]
+
+
+def test_same_seed_same_trajectory(tmp_path):
+    cfg = make_config("point", "gpis", 3, ["mppi.samples=100", "max_steps=15", "figure=false"])
+    run_episode(cfg, tmp_path / "a", progress=False)
+    run_episode(cfg, tmp_path / "b", progress=False)
+    a, b = _steps(tmp_path / "a" / "steps.csv"), _steps(tmp_path / "b" / "steps.csv")
+    assert [(r["x0"], r["x1"], r["u0"]) for r in a] == [(r["x0"], r["x1"], r["u0"]) for r in b]
+
+
+def test_method_switches_costs():
+    assert make_config("peg-t", "gpis").cost.use_uncertainty
+    abl = make_config("peg-t", "gpis-no-uncertainty")
+    assert abl.cost.use_gpis and not abl.cost.use_uncertainty
+    assert not make_config("peg-t", "mppi").cost.use_gpis
+    # Table II per task
+    assert make_config("peg-u").mppi.horizon == 15 and make_config("peg-u").gpis.delta == 0.25
+    assert make_config("peg-i").mppi.horizon == 20 and make_config("peg-i").gpis.zeta == 0.85
+    assert make_config("peg-u").gpis.zeta == 0.9 and make_config("peg-t").mppi.horizon == 10
+
+
+def test_config_errors_name_the_problem():
+    with pytest.raises(ConfigError, match="unknown task"):
+        make_config("peg-x")
+    with pytest.raises(ConfigError, match="unknown method"):
+        make_config("peg-t", "magic")
+    with pytest.raises(ConfigError, match="gpis.nope"):
+        make_config("peg-t", "gpis", 0, ["gpis.nope=1"])
+    with pytest.raises(ConfigError, match="horizon"):
+        make_config("peg-t", "gpis", 0, ["mppi.horizon=0"])
+
+
+def test_cli_run_point(tmp_path, capsys):
+    from online_gpis.cli import main
+
+    rc = main(["run", "--task", "point", "--quiet", "--out", str(tmp_path), "--set", "mppi.samples=200"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "SUCCESS" in out and "figure:" in out
+    assert main(["config", "--task", "peg-t", "--set", "gpis.bogus=1"]) == 2

@@ -1,0 +1,23 @@
+"""The library core (gpis/, control/) imports no task, experiment or simulator code."""
+
+import subprocess
+import sys
+
+
+def test_core_does_not_import_tasks_or_simulators():
+    code = (
+        "import sys; import online_gpis.gpis.model, online_gpis.gpis.labels, online_gpis.gpis.prior, "
+        "online_gpis.control.gpis_mppi, online_gpis.control.costs; "
+        "bad = [m for m in sys.modules if m.startswith(('online_gpis.tasks', 'online_gpis.experiments',"
+        " 'online_gpis.baselines', 'pybullet', 'mujoco', 'dm_control'))]; print(bad); assert not bad"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_cli_help_for_every_command():
+    for cmd in ([], ["run"], ["sweep"], ["table"], ["figures"], ["config"]):
+        r = subprocess.run(
+            [sys.executable, "-m", "online_gpis.cli", *cmd, "--help"], capture_output=True, text=True
+        )
+        assert r.returncode == 0 and "usage" in r.stdout, r.stderr
