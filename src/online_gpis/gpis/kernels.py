@@ -52,24 +52,26 @@ def matern(
         lengthscale, outputscale: the kernel hyperparameters (l, s2).
         grad: also return ``c`` with ``dk/dx = -c (x - x')``.
     """
-    r = d2.sqrt()
-    a = r * (math.sqrt(2.0 * nu) / lengthscale)
-    e = torch.exp(-a)
+    # in place where possible: these (m, N) passes are the query's memory traffic
+    a = d2.sqrt().mul_(math.sqrt(2.0 * nu) / lengthscale)
     if nu == 0.5:
-        k = e * outputscale
+        r = a * (lengthscale / math.sqrt(2.0 * nu)) if grad else None
+        e = a.neg_().exp_()
+        k = e.mul(outputscale) if grad else e.mul_(outputscale)
         if not grad:
             return k, None
         c = torch.where(r > 0, e / (lengthscale * r.clamp_min(1e-300)), torch.zeros_like(r))
-        return k, c * outputscale
+        return k, c.mul_(outputscale)
+    e = torch.exp(-a)
     if nu == 1.5:
-        k = (1.0 + a) * e * outputscale
+        k = a.add_(1.0).mul_(e).mul_(outputscale)
         if not grad:
             return k, None
-        return k, e * (3.0 * outputscale / lengthscale**2)
+        return k, e.mul_(3.0 * outputscale / lengthscale**2)
     if nu == 2.5:
-        poly = 1.0 + a
-        k = (poly + a * a / 3.0) * e * outputscale
+        poly = a + 1.0
+        k = a.mul_(a).div_(3.0).add_(poly).mul_(e).mul_(outputscale)
         if not grad:
             return k, None
-        return k, poly * e * (5.0 * outputscale / (3.0 * lengthscale**2))
+        return k, poly.mul_(e).mul_(5.0 * outputscale / (3.0 * lengthscale**2))
     raise ValueError(f"Matern nu must be one of {SUPPORTED_NU}, got {nu}")

@@ -69,7 +69,7 @@ class GPISConfig:
     #: goal seeds are never removed by the D_max rule
     pin_goals: bool = True
     #: queries per chunk are chosen so that chunk * N <= chunk_elems
-    chunk_elems: int = 1 << 19
+    chunk_elems: int = 1 << 16
 
     def __post_init__(self) -> None:
         check(self.nu in SUPPORTED_NU, f"nu must be one of {SUPPORTED_NU}, got {self.nu}")

@@ -1,0 +1,5 @@
+"""Tasks: the registry (:mod:`online_gpis.tasks.base`) and the simulated environments."""
+
+from online_gpis.tasks.base import TASKS, TaskSpec, make_task
+
+__all__ = ["TASKS", "TaskSpec", "make_task"]
