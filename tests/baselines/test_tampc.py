@@ -1,0 +1,355 @@
+"""TAMPC baseline: pure pieces, the bandit, the error GP, mode logic and a closed loop (no simulator)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from online_gpis.baselines.bandit import KalmanBandit, convex_arms
+from online_gpis.baselines.tampc import (
+    TAMPC,
+    ResidualGP,
+    TAMPCConfig,
+    error_scale_of,
+    goal_cost,
+    is_stuck,
+    make_tampc,
+    select_trap,
+    tampc_config,
+    trap_unit_cost,
+    window_speeds,
+)
+from online_gpis.config import ConfigError, apply_overrides, to_dict
+from online_gpis.control.mppi import MPPIConfig
+from online_gpis.tasks.point import PointConfig, PointEnv, point_nominal_dynamics
+
+torch.set_num_threads(1)
+
+STEP = 0.03
+IDX = torch.tensor([0, 1])
+
+
+def _point_tampc(samples: int = 100, horizon: int = 10, **over) -> TAMPC:
+    tc = tampc_config("point", **over)
+    e = torch.full((3,), tc.default_error_scale)
+    return TAMPC(
+        point_nominal_dynamics(STEP), torch.tensor([0.0, 0.2, 0.1]), e, 3,
+        MPPIConfig(samples=samples, horizon=horizon), tc, seed=0,
+    )
+
+
+# ----------------------------------------------------------------------------- config
+
+
+def test_config_defaults_are_the_specs():
+    c = TAMPCConfig()
+    assert (c.error_threshold, c.gp_window, c.gp_steps, c.gp_lr, c.rollout_samples) == (
+        12.3, 50, 15, 0.1, 10,
+    )
+    assert (c.leave_local_steps, c.recovery_horizon, c.recovery_exit_steps, c.recovery_max_steps) == (
+        3, 5, 3, 20,
+    )
+    assert (c.speed_window, c.stuck_factor, c.trap_weight_init, c.trap_weight_decay) == (5, 0.6, 1.0, 0.9)
+    assert (c.trap_cost_cap, c.bandit_arms, c.thompson_every) == (1e5, 100, 3)
+    assert (c.bandit_obs_noise, c.bandit_process_noise) == (0.3, 0.1)
+    assert c.goal_q == (1.0, 1.0, 0.0, 0.0, 0.0) and c.control_r == 0.01 and c.terminal_weight == 50
+    assert c.distance_idx == (0, 1)
+
+
+def test_task_numbers():
+    assert tampc_config("peg-u").speed_window == 15
+    assert tampc_config("peg-i").trap_weight_decay == 0.95
+    assert tampc_config("peg-t") == TAMPCConfig()
+    assert len(tampc_config("point").goal_q) == 3
+    with pytest.raises(ValueError, match="rope-x"):
+        tampc_config("rope-x")
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [("error_threshold", 0.0), ("gp_window", 0), ("stuck_factor", 1.5), ("trap_weight_decay", 0.0),
+     ("distance_idx", ()), ("distance_idx", (0, 0)), ("trap_renorm", "nope"), ("bandit_arms", 1),
+     ("goal_q", (-1.0,)), ("recovery_slow_factor", 1.0)],
+)
+def test_config_validation(field, value):
+    with pytest.raises(ConfigError):
+        TAMPCConfig(**{field: value})
+
+
+def test_config_round_trips_through_overrides():
+    c = apply_overrides(TAMPCConfig(), ["trap_renorm=exact", "distance_idx=[0, 1, 2]"])
+    assert c.trap_renorm == "exact" and c.distance_idx == (0, 1, 2)
+    assert to_dict(c)["distance_idx"] == [0, 1, 2]
+
+
+def test_controller_rejects_mismatched_sizes():
+    with pytest.raises(ValueError, match="goal_q"):
+        TAMPC(point_nominal_dynamics(), torch.zeros(3), torch.ones(3), 3, cfg=TAMPCConfig())
+    with pytest.raises(ValueError, match="error_scale"):
+        TAMPC(point_nominal_dynamics(), torch.zeros(3), torch.zeros(3), 3, cfg=tampc_config("point"))
+
+
+# ----------------------------------------------------------------------------- pure pieces
+
+
+def test_stuck_fires_on_a_stall_not_on_motion():
+    v_nom = STEP
+    moving = torch.stack([torch.tensor([0.0, STEP * i]) for i in range(12)])
+    stall = torch.cat([moving[:4], moving[3:4].expand(8, 2)])  # moves 3 steps then stops
+    assert not is_stuck(moving, 5, v_nom, 0.6)
+    assert is_stuck(stall, 5, v_nom, 0.6)
+    assert not is_stuck(stall[:5], 5, v_nom, 0.6)  # no full window yet
+    assert not is_stuck(stall, 5, 0.0, 0.6)  # no nominal speed seen yet
+    # sliding along a wall at half speed is slow, oscillating in place is slow too
+    slide = torch.stack([torch.tensor([0.5 * STEP * i, 0.0]) for i in range(8)])
+    wiggle = torch.stack([torch.tensor([STEP * (i % 2), 0.0]) for i in range(8)])
+    assert is_stuck(slide, 5, v_nom, 0.6) and is_stuck(wiggle, 5, v_nom, 0.6)
+    assert torch.allclose(window_speeds(moving, 5), torch.full((7,), STEP))
+
+
+def test_trap_cost_zero_away_positive_toward():
+    trap_x = torch.tensor([[0.0, 0.05, 0.1]])
+    trap_u = torch.tensor([[0.0, 1.0]])
+    x = torch.tensor([[0.0, 0.03, 0.1]]).expand(4, 3)
+    u = torch.tensor([[0.0, 1.0], [0.7, 0.7], [0.0, -1.0], [1.0, 0.0]])
+    c = trap_unit_cost(x, u, trap_x, trap_u, IDX, 1e5)
+    assert c[0] > 0 and c[1] > 0 and c[0] > c[1]
+    assert c[2] == 0 and c[3] == 0
+    assert torch.isclose(c[0], torch.tensor(1 / 0.02**2))
+    # the cap: on the trap state, 1/d^2 is capped at 1e5
+    on = trap_unit_cost(trap_x, trap_u, trap_x, trap_u, IDX, 1e5)
+    assert torch.isclose(on, torch.tensor([1e5]))
+    # batched over (M, K, T) and summed over traps; no traps -> zeros
+    xs, us = torch.randn(2, 3, 4, 3), torch.randn(2, 3, 4, 2)
+    two = trap_unit_cost(xs, us, trap_x.repeat(2, 1), trap_u.repeat(2, 1), IDX, 1e5)
+    one = trap_unit_cost(xs, us, trap_x, trap_u, IDX, 1e5)
+    assert two.shape == (2, 3, 4) and torch.allclose(two, 2 * one)
+    assert (trap_unit_cost(xs, us, trap_x[:0], trap_u[:0], IDX, 1e5) == 0).all()
+
+
+def test_goal_cost_matches_a_loop():
+    g = torch.tensor([0.0, 0.2, 0.0])
+    q = torch.tensor([1.0, 1.0, 0.0])
+    xs, us = torch.randn(4, 6, 3, dtype=torch.float64), torch.randn(4, 6, 2, dtype=torch.float64)
+    c = goal_cost(xs, us, g.double(), q.double(), 0.01, 50.0)
+    for k in range(4):
+        ref = sum(float(((xs[k, t] - g) ** 2 * q).sum() + 0.01 * (us[k, t] ** 2).sum()) for t in range(6))
+        ref += 50 * float(((xs[k, -1] - g) ** 2 * q).sum())
+        assert math.isclose(float(c[k]), ref, rel_tol=1e-12)
+
+
+def test_select_trap_smallest_displacement_ratio():
+    x = torch.zeros(3, 3)
+    pred = torch.tensor([[0.03, 0, 0], [0, 0.03, 0], [0.03, 0.03, 0]])
+    nxt = torch.tensor([[0.03, 0, 0], [0, 0.003, 0], [0.03, 0.0, 0]])
+    assert select_trap(x, nxt, pred, IDX) == 1
+    assert select_trap(x[:1], nxt[:1], pred[:1], IDX) is None  # ratio 1: no trap
+    assert select_trap(x[:0], nxt[:0], pred[:0], IDX) is None
+
+
+# ----------------------------------------------------------------------------- bandit
+
+
+def test_bandit_mean_moves_toward_rewarded_arm():
+    arms = convex_arms(100)
+    assert torch.equal(arms[0], torch.tensor([1.0, 0.0], dtype=torch.float64))
+    assert torch.equal(arms[-1], torch.tensor([0.0, 1.0], dtype=torch.float64))
+    assert torch.allclose(arms.sum(1), torch.ones(100, dtype=torch.float64))
+    b = KalmanBandit(arms, 0.3, 0.1, generator=torch.Generator().manual_seed(0))
+    for _ in range(10):
+        b.update(99, 1.0)
+        b.update(0, 0.0)
+    assert b.mean[99] > 0.8 and abs(float(b.mean[0])) < 0.2
+    assert int(torch.argmax(b.mean)) >= 90  # similar arms share the reward
+    assert torch.all(torch.diff(b.mean) >= -1e-9)  # monotone between the two one-hot arms
+    picks = [b.sample() for _ in range(200)]
+    assert np.mean([p >= 50 for p in picks]) > 0.9
+    assert torch.allclose(b.cov, b.cov.T)
+    b.reset()
+    assert (b.mean == 0).all()
+    with pytest.raises(ValueError):
+        b.update(100, 1.0)
+
+
+# ----------------------------------------------------------------------------- error GP
+
+
+def test_residual_gp_matches_gpytorch_and_learns_the_error():
+    torch.manual_seed(0)
+    gp = ResidualGP(3, 2, 50, 15, 0.1, torch.full((3,), 1e-3), 1e-3)
+    for _ in range(60):  # more than the window: only the latest 50 are kept
+        x, u = torch.rand(3) * 0.1, torch.rand(2) * 2 - 1
+        gp.add(x, u, torch.stack([-STEP * u[0], torch.tensor(0.0), 0.02 * x[1]]))
+    assert len(gp) == 50
+    for _ in range(10):  # online, 15 Adam steps follow every new point
+        gp.fit()
+    xs, us = torch.rand(40, 3) * 0.1, torch.rand(40, 2) * 2 - 1
+    mean, var = gp.predict(xs, us)
+    z = (torch.cat([xs, us], -1).double() - gp.in_mean) / gp.in_scale
+    with torch.no_grad():
+        ref = gp.likelihood(gp.model(z.expand(3, -1, -1)))
+    assert torch.allclose(mean, ref.mean, atol=1e-8) and torch.allclose(var, ref.variance, atol=1e-8)
+    err = (mean.T * gp.out_scale + gp.out_mean)[:, 0].float()
+    assert torch.allclose(err, -STEP * us[:, 0], atol=5e-3)
+    s = gp.sample(xs, us)
+    assert s.shape == (40, 3) and s.dtype == torch.float32
+    assert s[:, 1].abs().max() < 1e-2  # a dimension f gets right stays at the E scale
+
+
+# ----------------------------------------------------------------------------- mode logic
+
+
+def _step(ctrl: TAMPC, x: torch.Tensor, u: torch.Tensor, blocked: bool = False) -> torch.Tensor:
+    xn = x.clone()
+    if not blocked:
+        xn[:2] += STEP * u
+    ctrl.observe(x, u, xn)
+    return xn
+
+
+def test_mode_transitions():
+    ctrl = _point_tampc(gp_steps=2)
+    x = torch.tensor([0.0, -0.3, 0.1])
+    ctrl.reset(x)
+    up = torch.tensor([0.0, 1.0])
+    for _ in range(6):
+        x = _step(ctrl, x, up)
+    assert ctrl.mode == "nominal" and math.isclose(ctrl.v_nom, STEP, rel_tol=1e-4)
+    x = _step(ctrl, x, torch.zeros(2), blocked=True)  # zero effort: no evidence
+    assert ctrl.mode == "nominal"
+    x = _step(ctrl, x, up, blocked=True)  # large error with effort
+    assert ctrl.mode == "local" and ctrl.diagnostics["pred_error"] > 12.3
+    assert len(ctrl.gp) > 0 and ctrl.gp.model is not None
+    x = _step(ctrl, x, -up)
+    x = _step(ctrl, x, -up)
+    assert ctrl.mode == "local"
+    x = _step(ctrl, x, torch.zeros(2))  # zero effort neither counts nor resets
+    assert ctrl.mode == "local"
+    x = _step(ctrl, x, -up)
+    assert ctrl.mode == "nominal"
+    u = ctrl.command(x)
+    assert u.shape == (2,) and ctrl.diagnostics["mode"] == "nominal"
+
+
+def test_stuck_enters_recovery_stores_trap_and_exits():
+    ctrl = _point_tampc(gp_steps=2)
+    x = torch.tensor([0.0, -0.3, 0.1])
+    ctrl.reset(x)
+    up = torch.tensor([0.0, 1.0])
+    for _ in range(6):
+        x = _step(ctrl, x, up)
+    wall_x = x.clone()
+    for _ in range(6):  # keep pushing into a wall
+        x = _step(ctrl, x, up, blocked=True)
+    assert ctrl.mode == "recovery"
+    assert ctrl.trap_states.shape == (1, 3) and torch.allclose(ctrl.trap_states[0], wall_x)
+    assert torch.allclose(ctrl.trap_actions[0], up)
+    assert ctrl._targets_a.shape == (5, 3) and ctrl._targets_b.shape[0] >= 1
+    u = ctrl.command(x)
+    assert ctrl.mppi["recovery"].T == 5 and ctrl.mppi["recovery"].M == 10
+    assert u.shape == (2,) and {"n_traps", "trap_weight", "plan_s"} <= set(ctrl.diagnostics)
+    w_old = ctrl.trap_weight
+    down = torch.tensor([0.3, -1.0])
+    for _ in range(3):  # recognised steps end recovery
+        x = _step(ctrl, x, down)
+    assert ctrl.mode == "nominal" and ctrl.n_recoveries == 1
+    # the weight was renormalised (quirk: divided once more by the old weight)
+    exact = dataclasses.replace(ctrl.cfg, trap_renorm="exact")
+    s = torch.stack([s for s, _ in ctrl._nominal_sa])
+    a = torch.stack([a for _, a in ctrl._nominal_sa])
+    goal = float((((s - ctrl.goal) ** 2 * ctrl.q).sum(-1) + exact.control_r * (a**2).sum(-1)).mean())
+    unit = float(trap_unit_cost(s, a, ctrl.trap_states, ctrl.trap_actions, IDX, 1e5).mean())
+    assert math.isclose(ctrl.trap_weight, goal / unit / w_old, rel_tol=1e-5)
+
+
+def test_recovery_ends_after_max_steps():
+    ctrl = _point_tampc(gp_steps=1, samples=50)
+    x = torch.tensor([0.0, -0.3, 0.1])
+    ctrl.reset(x)
+    up = torch.tensor([0.0, 1.0])
+    for _ in range(6):
+        x = _step(ctrl, x, up)
+    while ctrl.mode != "recovery":
+        x = _step(ctrl, x, up, blocked=True)
+    for i in range(20):
+        assert ctrl.mode == "recovery", i
+        x = _step(ctrl, x, up, blocked=True)
+    assert ctrl.mode == "nominal"
+
+
+# ----------------------------------------------------------------------------- factory
+
+
+def test_make_tampc_reads_task_mppi_and_error_scale():
+    class Model:
+        mean_abs_error = torch.tensor([1e-3, 2e-3, 0.0, 0.5, 0.5])
+
+        def predict(self, x, u):
+            y = x.clone()
+            y[:, :2] += STEP * u
+            return y
+
+    cfg = SimpleNamespace(task="peg-u", seed=3, device="cpu", mppi=MPPIConfig(samples=64, horizon=15))
+    binding = SimpleNamespace(dynamics=Model().predict, goals=torch.tensor([[0.0, 0.2, 0.19]]), nx=5)
+    ctrl = make_tampc(cfg, binding)
+    assert ctrl.cfg.speed_window == 15 and ctrl.mppi["nominal"].K == 64 and ctrl.mppi["local"].T == 15
+    assert torch.allclose(ctrl.goal, torch.tensor([0.0, 0.2, 0.19, 0.0, 0.0]))
+    assert torch.allclose(ctrl.error_scale, torch.tensor([1e-3, 2e-3, 1e-3, 0.5, 0.5]))
+    e = error_scale_of(point_nominal_dynamics(), 3, 2e-4)
+    assert e.dtype == torch.float64 and torch.allclose(e, torch.full((3,), 2e-4, dtype=torch.float64))
+    x = torch.tensor([0.0, -0.05, 0.19, 0.0, 0.0])
+    ctrl.reset(x)
+    assert ctrl.command(x).shape == (2,)
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+def test_closed_loop_point_escapes_the_wall():
+    torch.manual_seed(0)
+    env = PointEnv(PointConfig(start=(0.0, -0.25), max_steps=200))
+    obs, _ = env.reset(seed=0)
+    ctrl = _point_tampc(samples=200, horizon=10)
+    x = torch.tensor(obs, dtype=torch.float32)
+    ctrl.reset(x)
+    u = ctrl.command(x)
+    modes: list[str] = []
+    traj: list[torch.Tensor] = []
+    trap_after: int | None = None
+    success = False
+    for _ in range(200):
+        obs, _, _, _, info = env.step(u.numpy().astype(np.float64))
+        xn = torch.tensor(obs, dtype=torch.float32)
+        ctrl.observe(x, u, xn)
+        modes.append(ctrl.mode)
+        traj.append(xn)
+        if ctrl.n_recoveries >= 1 and trap_after is None:
+            trap_after = len(traj)
+        if info["success"]:
+            success = True
+            break
+        u = ctrl.command(xn)
+        x = xn
+    assert "local" in modes and "recovery" in modes
+    assert ctrl.trap_states.shape[0] >= 1
+    trap = ctrl.trap_states[0, :2]
+    assert abs(float(trap[1]) - (0.07 - 0.015)) < 0.02  # the first trap is at the wall's face
+    later = torch.stack(traj[trap_after:])[:, :2]
+    assert float((later - trap).norm(dim=-1).max()) > 0.1  # it left the trap region
+    assert success and len(traj) < 200
+
+
+def test_run_episode_smoke(tmp_path):
+    from online_gpis.experiments.run import make_config, run_episode
+
+    cfg = make_config("point", "tampc", 0, ["mppi.samples=64", "max_steps=25", "figure=false"])
+    s = run_episode(cfg, tmp_path, progress=False)
+    assert s["method"] == "tampc" and s["steps"] >= 1
+    header = (tmp_path / "steps.csv").read_text().splitlines()[0].split(",")
+    assert {"mode", "n_traps", "trap_weight", "plan_s"} <= set(header)
+
