@@ -130,7 +130,19 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
 
 def _parse_scalar(text: str) -> Any:
-    return yaml.safe_load(text)
+    """YAML scalar/list, with numbers like ``1e-6`` (a string in YAML 1.1) read as floats."""
+
+    def num(v: Any) -> Any:
+        if isinstance(v, list):
+            return [num(x) for x in v]
+        if isinstance(v, str):
+            try:
+                return float(v)
+            except ValueError:
+                return v
+        return v
+
+    return num(yaml.safe_load(text))
 
 
 def apply_overrides(cfg: T, overrides: list[str] | dict[str, Any]) -> T:

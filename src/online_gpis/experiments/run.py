@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from online_gpis.baselines.tampc import TAMPCConfig, tampc_config
 from online_gpis.config import ConfigError, apply_overrides, check, to_dict
 from online_gpis.control.base import Controller
 from online_gpis.control.gpis_mppi import CostConfig, GPISMPPIController
@@ -49,6 +50,8 @@ class RunConfig:
     gpis: GPISConfig = field(default_factory=GPISConfig)
     mppi: MPPIConfig = field(default_factory=MPPIConfig)
     cost: CostConfig = field(default_factory=CostConfig)
+    #: the TAMPC baseline's parameters (used by method "tampc")
+    tampc: TAMPCConfig = field(default_factory=TAMPCConfig)
     #: torch CPU threads (1 is fastest for these small ops on few cores)
     threads: int = 1
     device: str = "cpu"
@@ -83,7 +86,8 @@ def default_config(task: str, method: str = "gpis", seed: int = 0) -> RunConfig:
     mppi = MPPIConfig(samples=500, horizon=horizon, lambda_=0.01, noise_sigma=(0.2, 0.2))
     max_steps = 200 if task == "point" else 500
     return RunConfig(
-        task=task, method=method, seed=seed, max_steps=max_steps, gpis=gpis, mppi=mppi, cost=cost
+        task=task, method=method, seed=seed, max_steps=max_steps, gpis=gpis, mppi=mppi, cost=cost,
+        tampc=tampc_config(task),
     )
 
 
@@ -152,10 +156,8 @@ def bind_task(cfg: RunConfig) -> TaskBinding:
 def make_controller(cfg: RunConfig, binding: TaskBinding) -> Controller:
     """The controller of ``cfg.method`` for a bound task (goals set from the env after reset)."""
     if cfg.method == "tampc":
-        try:
-            from online_gpis.baselines.tampc import make_tampc
-        except ImportError as e:  # pragma: no cover - until the baseline lands
-            raise ConfigError("method 'tampc' is not available in this build") from e
+        from online_gpis.baselines.tampc import make_tampc
+
         return make_tampc(cfg, binding)
     return GPISMPPIController(
         binding.dynamics,
