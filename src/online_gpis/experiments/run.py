@@ -74,6 +74,19 @@ def default_config(task: str, method: str = "gpis", seed: int = 0) -> RunConfig:
     delta = {"peg-u": 0.25}.get(task, 1.0)
     zeta = {"peg-u": 0.9}.get(task, 0.85)
     gpis = GPISConfig(nu=1.5, gamma=1.0, delta=delta, d_max=3000, zeta=zeta)
+    if task.startswith("peg"):
+        # Kernel bounds for the peg (labels in [-1, 1], 3 cm steps, 3 cm thick walls); the paper
+        # gives none. Measured (docs/results.md): with a lengthscale floor below ~2 cm the learned
+        # walls are isolated blobs that rollouts slip between (Peg-I fails), and an output scale
+        # above ~0.5 lets the exploration term (which scales with it) drive outward spirals.
+        gpis = replace(
+            gpis,
+            lengthscale_init=0.06,
+            lengthscale_bounds=(0.04, 0.5),
+            outputscale_init=0.3,
+            outputscale_bounds=(0.05, 0.5),
+            noise_bounds=(1e-6, 0.01),
+        )
     cost = CostConfig(
         alpha=0.003,
         beta=0.6,
