@@ -8,8 +8,9 @@ M 187,500, n 25) it prints:
 
 * update: add one step's points (2 n) + refit (fit_steps Adam steps) + refactor;
 * full query, as the controller issues it: mean + gradient + screened variance (exact wherever the
-  indicator mu + Z sigma <= 0 can fire) for all M, and the exact variance of the exploration
-  component s (M / n queries);
+  indicator mu + Z sigma <= 0 can fire) for all M, and the variance of the exploration
+  component s (M / n queries), exact ("all") and "fast" (float32 solves, float64 where the
+  indicator can fire: the controller's default for J_e);
 * the exact variance everywhere (for reference: what "screen" saves);
 * the straightforward GPyTorch path (``model(x)`` in eval mode, exact Cholesky forced,
   autograd for the gradient), timed on a subset and extrapolated linearly in M (which flatters
@@ -122,11 +123,12 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
     assert len(gpis) == n_train
     q_s = q[: n_query // n_comp]  # the exploration component's queries
 
-    def full_query() -> None:
+    def full_query(mode: str = "all") -> None:
         gpis.posterior(q, var="screen", grad=True)
-        gpis.posterior(q_s, var="all")
+        gpis.posterior(q_s, var=mode)
 
     t_query = timeit(full_query, repeat=2)
+    t_fast = timeit(lambda: full_query("fast"), repeat=2)
     post = gpis.posterior(q, var="screen", grad=True)
     frac = float(post.var_exact.double().mean())
     # exact variance everywhere, on a subset when large
@@ -140,6 +142,7 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
     # errors on the subset
     ref_m, ref_v = reference(gpis, q[:n_sub].double())
     ours = gpis.posterior(q[:n_sub], var="all", grad=True)
+    fast = gpis.posterior(q[:n_sub], var="fast")
     gm, gv, _ = gpytorch_query(model, q[:n_sub])
     rel = lambda a, b: float(((a - b).abs() / b.abs().clamp_min(1e-12)).max())  # noqa: E731
     surf = ref_m.abs() < 0.5  # "where it matters": near the surface, where mu + Z sigma ~ 0
@@ -150,12 +153,16 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
     print(f"  update (add {2 * n_comp} + {fit_steps} Adam steps + refactor): {t_update * 1e3:9.1f} ms")
     print(f"  full query (mean+grad+screened var on M, exact var on M/n): {t_query * 1e3:9.1f} ms"
           f"   [variance solved for {frac * 100:.1f} % of M by the screen]")
+    print(f"  same with the 'fast' J_e variance:                          {t_fast * 1e3:9.1f} ms")
     print(f"  exact variance on all M (+mean+grad), extrapolated:       {t_all * 1e3:9.1f} ms")
     print(f"  GPyTorch model(x) exact path, extrapolated from {n_sub}:   {t_gp * 1e3:9.1f} ms")
-    print(f"  ratio GPyTorch / ours (full query): {t_gp / t_query:6.1f}x")
+    print(f"  ratio GPyTorch / ours (full query): {t_gp / t_query:6.1f}x exact, {t_gp / t_fast:6.1f}x fast")
     err_m = float((ours.mean - ref_m).abs().max())
     print(f"  errors vs dense float64 on {n_sub} queries:  ours mean {err_m:.1e}"
           f", var rel {rel(ours.var, ref_v):.1e} (near surface {rel(ours.var[surf], ref_v[surf]):.1e})"
+          f" | fast var abs {float((fast.var - ref_v).abs().max()):.1e} (rel to s2 "
+          f"{float((fast.var - ref_v).abs().max()) / gpis.outputscale:.1e}), exact where indicator can fire: "
+          f"{rel(fast.var[fast.var_exact], ref_v[fast.var_exact]) if fast.var_exact.any() else 0:.1e}"
           f" | GPyTorch mean {float((gm - ref_m).abs().max()):.1e}, var rel {rel(gv, ref_v):.1e}")
     flops_mean = n_query * n_train * 20
     flops_var = n_query / n_comp * n_train**2 + frac * n_query * n_train**2

@@ -264,3 +264,17 @@ def test_config_validation():
     with pytest.raises(ConfigError, match="gamma"):
         GPISConfig(gamma=0.5)
     assert abs(GPISConfig(zeta=0.85).z - 1.0364333894937898) < 1e-12
+
+
+def test_fast_variance_is_exact_where_the_indicator_can_fire():
+    gen = torch.Generator().manual_seed(8)
+    x = torch.rand(300, 3, generator=gen)
+    y = (x.norm(dim=-1) - 0.8).sign()
+    g = _fixed_gpis(x, y, 1.5, ls=0.1, s2=0.5, noise=1e-4)
+    q = torch.rand(3000, 3, generator=gen)
+    full = g.posterior(q, var="all")
+    fast = g.posterior(q, var="fast")
+    assert torch.equal(full.upper <= 0, fast.upper <= 0)
+    assert fast.var_exact.any() and not fast.var_exact.all()
+    torch.testing.assert_close(fast.var[fast.var_exact], full.var[fast.var_exact])
+    assert (fast.var - full.var).abs().max() < 1e-4 * g.outputscale

@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
@@ -45,6 +46,9 @@ class CostConfig:
     use_uncertainty: bool = True
     #: False: plain MPPI on the goal cost (no GPIS terms, no learning)
     use_gpis: bool = True
+    #: variance of J_e: "all" (exact float64) or "fast" (float32 solves, exact float64 wherever
+    #: the collision indicator can fire); see GPIS.posterior
+    exploration_var: Literal["all", "fast"] = "fast"
 
     def __post_init__(self) -> None:
         check(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")
@@ -125,12 +129,12 @@ class GPISMPPIController(Controller):
                 explore = cc.beta > 0
                 if explore and roll.shape[2] == 1:
                     # one component: its exact variance serves both J_e and the bound
-                    post_s = self.gpis.posterior(roll[:, :, 0], var="all")
+                    post_s = self.gpis.posterior(roll[:, :, 0], var=cc.exploration_var)
                     score = post_s.upper.unsqueeze(-1)
                 else:
                     score = self.gpis.posterior(roll, var="screen").upper
                     if explore:
-                        post_s = self.gpis.posterior(roll[:, :, self._s], var="all")
+                        post_s = self.gpis.posterior(roll[:, :, self._s], var=cc.exploration_var)
                 if explore:
                     j_e = exploration_cost(post_s.var)
                     total = total + cc.beta * j_e

@@ -15,6 +15,10 @@ Design (see ``docs/gpis.md``):
   ``mu <= max(-Z, 0) * sigma_max`` (``sigma <= sigma_max = sqrt(s2)``), so the variance is solved
   only there; elsewhere ``var`` reports the prior variance and ``upper`` a value of the right
   (positive) sign. ``Posterior.var_exact`` marks the entries that are exact.
+* ``var="fast"``: the variance everywhere, by float32 triangular solves (about twice as fast),
+  then again in float64 wherever the indicator can fire, so that the upper bound's sign is exact;
+  for the exploration cost, whose value is a reward and not a decision (error measured in
+  ``benchmarks/bench_gpis.py``).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from online_gpis.gpis.data import GPISData, validate_points_labels
 from online_gpis.gpis.kernels import SUPPORTED_NU, matern, sq_dist
 from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
 
-VarMode = Literal["none", "screen", "all"]
+VarMode = Literal["none", "screen", "fast", "all"]
 
 
 @dataclass(frozen=True)
@@ -141,6 +145,7 @@ class _Cache:
     x: torch.Tensor  # (N, 3)
     chol: torch.Tensor  # (N, N) lower
     alpha: torch.Tensor  # (N,)
+    chol32: torch.Tensor | None
     lengthscale: float
     outputscale: float
     noise: float
@@ -282,7 +287,9 @@ class GPIS:
             else:
                 raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
         alpha = torch.cholesky_solve(self._residual().unsqueeze(-1), chol).squeeze(-1)
-        self._cache = _Cache(x, chol, alpha, self.lengthscale, self.outputscale, self.noise)
+        self._cache = _Cache(
+            x, chol, alpha, None, self.lengthscale, self.outputscale, self.noise
+        )
 
     def _ready(self) -> _Cache | None:
         if self._cache is None and len(self.data) > 0:
@@ -299,15 +306,16 @@ class GPIS:
 
         Args:
             x: (..., 3) query points.
-            var: "none", "all" (exact everywhere) or "screen" (exact where the collision
-                indicator can fire; see module doc).
+            var: "none", "all" (exact everywhere), "screen" (exact where the collision
+                indicator can fire, prior variance elsewhere) or "fast" (float32 elsewhere);
+                see the module doc.
             grad: also return the gradient of the mean (..., 3).
         """
         x = torch.as_tensor(x)
         if x.shape[-1:] != (3,):
             raise ValueError(f"queries must have shape (..., 3), got {tuple(x.shape)}")
-        if var not in ("none", "screen", "all"):
-            raise ValueError(f"var must be 'none', 'screen' or 'all', got {var!r}")
+        if var not in ("none", "screen", "fast", "all"):
+            raise ValueError(f"var must be 'none', 'screen', 'fast' or 'all', got {var!r}")
         out_dtype = x.dtype if x.is_floating_point() else torch.float64
         lead = x.shape[:-1]
         q = x.reshape(-1, 3).to(device=self.device, dtype=torch.float64)  # (M, 3)
@@ -333,7 +341,9 @@ class GPIS:
                     g[lo : lo + step] = w @ cache.x - qc * w.sum(-1, keepdim=True)
                 if var == "all":
                     v[lo : lo + step] = self._solve_var(kq, cache)
-            if var == "screen":
+                elif var == "fast":
+                    v[lo : lo + step] = self._solve_var(kq, cache, torch.float32)
+            if var in ("screen", "fast"):
                 thresh = max(-self.z, 0.0) * math.sqrt(cache.outputscale)
                 idx = torch.nonzero(mean <= thresh).squeeze(-1)
                 for lo in range(0, idx.numel(), step):
@@ -344,7 +354,7 @@ class GPIS:
         if grad:
             post.grad = g.reshape(*lead, 3).to(out_dtype)
         if v is not None:
-            if var == "screen" and cache is not None:
+            if var in ("screen", "fast") and cache is not None:
                 exact = mean <= max(-self.z, 0.0) * math.sqrt(cache.outputscale)
             else:
                 exact = torch.ones_like(mean, dtype=torch.bool)
@@ -354,10 +364,15 @@ class GPIS:
         return post
 
     @staticmethod
-    def _solve_var(kq: torch.Tensor, cache: _Cache) -> torch.Tensor:
-        """Latent variance s2 - ||L^-1 k||^2 for a chunk kq (m, N) -> (m,)."""
-        w = torch.linalg.solve_triangular(cache.chol, kq.T, upper=False)  # (N, m)
-        return (cache.outputscale - (w * w).sum(0)).clamp_min(0.0)
+    def _solve_var(kq: torch.Tensor, cache: _Cache, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+        """Latent variance s2 - ||L^-1 k||^2 for a chunk kq (m, N) -> (m,), float64 out."""
+        chol = cache.chol
+        if dtype != torch.float64:
+            if cache.chol32 is None:
+                cache.chol32 = cache.chol.to(dtype)
+            chol = cache.chol32
+        w = torch.linalg.solve_triangular(chol, kq.T.to(dtype), upper=False)  # (N, m)
+        return (cache.outputscale - (w * w).sum(0).double()).clamp_min(0.0)
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """Posterior mean (...) at x (..., 3)."""
