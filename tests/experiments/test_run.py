@@ -55,6 +55,8 @@ def test_config_errors_name_the_problem():
         make_config("peg-t", "magic")
     with pytest.raises(ConfigError, match="gpis.nope"):
         make_config("peg-t", "gpis", 0, ["gpis.nope=1"])
+    with pytest.raises(ConfigError, match="own options"):
+        make_config("peg-t", "gpis", 0, ["method=mppi"])
     with pytest.raises(ConfigError, match="horizon"):
         make_config("peg-t", "gpis", 0, ["mppi.horizon=0"])
 

@@ -12,11 +12,6 @@ A run folder holds::
 from __future__ import annotations
 
 import csv
-import json
-import os
-import platform
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -30,6 +25,7 @@ from online_gpis.config import ConfigError, apply_overrides, check, to_dict
 from online_gpis.control.base import Controller
 from online_gpis.control.gpis_mppi import CostConfig, GPISMPPIController
 from online_gpis.control.mppi import MPPIConfig
+from online_gpis.experiments.sweep import git_sha, versions, write_json
 from online_gpis.gpis.model import GPIS, GPISConfig
 
 METHODS = ("gpis", "gpis-no-uncertainty", "mppi", "tampc")
@@ -108,14 +104,12 @@ def make_config(
     task: str, method: str = "gpis", seed: int = 0, overrides: list[str] | tuple[str, ...] = ()
 ) -> RunConfig:
     """:func:`default_config` with dotted overrides (``"mppi.horizon=25"``)."""
+    for o in overrides:
+        if o.split("=", 1)[0].strip() in ("task", "method", "seed"):
+            raise ConfigError(f"override {o!r}: choose task, method and seed with their own options")
     cfg = default_config(task, method, seed)
     if overrides:
         cfg = apply_overrides(cfg, list(overrides))
-    if cfg.task != task or cfg.method != method:
-        # a method override must also switch the cost terms
-        cfg = replace(default_config(cfg.task, cfg.method, cfg.seed), **{
-            k: getattr(cfg, k) for k in ("max_steps", "layout", "threads", "device", "figure")
-        })
     return cfg
 
 
@@ -185,44 +179,6 @@ def make_controller(cfg: RunConfig, binding: TaskBinding) -> Controller:
     )
 
 
-# ----------------------------------------------------------------------------- provenance
-
-
-def versions() -> dict[str, str]:
-    out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for name in ("torch", "gpytorch", "pytorch_mppi", "numpy", "pybullet", "scipy"):
-        try:
-            mod = __import__(name)
-            out[name] = str(getattr(mod, "__version__", "unknown"))
-        except Exception:  # noqa: BLE001 - a missing optional library is just not listed
-            continue
-    try:
-        from importlib.metadata import version
-
-        out["online_gpis"] = version("online-gpis")
-        out["pytorch_mppi"] = version("pytorch-mppi")
-        out["pybullet"] = version("pybullet")
-    except Exception:  # noqa: BLE001
-        pass
-    return out
-
-
-def git_sha() -> str | None:
-    try:
-        here = Path(__file__).resolve().parent
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
-        ).stdout.strip() or None
-    except Exception:  # noqa: BLE001
-        return None
-
-
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float))
-    os.replace(tmp, path)
-
-
 # ----------------------------------------------------------------------------- the loop
 
 
@@ -236,7 +192,7 @@ def run_episode(
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        _write_json(
+        write_json(
             out / "config.json",
             {"config": to_dict(cfg), "git_sha": git_sha(), "versions": versions(),
              "started": time.strftime("%Y-%m-%dT%H:%M:%S")},
@@ -337,7 +293,7 @@ def run_episode(
                 use_uncertainty=cfg.cost.use_uncertainty,
             )
             summary["figure"] = "figure.png"
-        _write_json(out / "summary.json", summary)
+        write_json(out / "summary.json", summary)
     close = getattr(env, "close", None)
     if close is not None:
         close()

@@ -186,7 +186,7 @@ def _jsonable(v: Any) -> Any:
     return str(v)
 
 
-def _write_json(path: Path, data: Any) -> None:
+def write_json(path: Path, data: Any) -> None:
     """Write JSON durably: temp file, fsync, rename."""
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     with tmp.open("w") as f:
@@ -280,7 +280,7 @@ def execute_trial(spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn) -> 
         host=socket.gethostname(),
         pid=os.getpid(),
     )
-    _write_json(tmp / SUMMARY_NAME, summary)
+    write_json(tmp / SUMMARY_NAME, summary)
     _fsync_dir(tmp)
     if final.exists():
         existing = read_summary(final)
@@ -321,7 +321,7 @@ def _sweep_lock(out: Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _git_sha() -> str | None:
+def git_sha() -> str | None:
     here = Path(__file__).resolve().parent
     try:
         sha = subprocess.run(
@@ -369,7 +369,7 @@ def _write_sweep_json(
     data["trials"] = [known[k] for k in sorted(known)]
     invocations = [i for i in data.get("invocations", []) if i.get("id") != invocation["id"]]
     data["invocations"] = invocations + [invocation]
-    _write_json(path, data)
+    write_json(path, data)
     return data
 
 
@@ -452,7 +452,7 @@ def run_sweep(
             "n_trials": len(trials),
             "n_skipped": len(results),
             "meta": meta or {},
-            "git": _git_sha(),
+            "git": git_sha(),
             "versions": versions(),
         }
         _write_sweep_json(out, trials, invocation)

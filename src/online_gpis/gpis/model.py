@@ -149,7 +149,8 @@ class _Cache:
     lengthscale: float
     outputscale: float
     noise: float
-    obstacles: tuple[torch.Tensor, torch.Tensor] | None = field(default=None)
+    #: obstacle sets keyed by use_uncertainty, computed once per update
+    obstacles: dict[bool, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
 
 
 class GPIS:
@@ -400,15 +401,13 @@ class GPIS:
         if cache is None:
             empty = torch.zeros(0, 3, dtype=torch.float64, device=self.device)
             return empty, empty
-        if use_uncertainty and cache.obstacles is not None:
-            return cache.obstacles
+        if use_uncertainty in cache.obstacles:
+            return cache.obstacles[use_uncertainty]
         post = self.posterior(cache.x, var="screen" if use_uncertainty else "none", grad=True)
         score = post.upper if use_uncertainty else post.mean
         sel = score <= 0
-        result = (cache.x[sel], post.grad[sel])
-        if use_uncertainty:
-            cache.obstacles = result
-        return result
+        cache.obstacles[use_uncertainty] = (cache.x[sel], post.grad[sel])
+        return cache.obstacles[use_uncertainty]
 
     # ------------------------------------------------------------------ I/O
 
