@@ -13,6 +13,7 @@ deterministic:
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 
@@ -37,6 +38,18 @@ def validate_points_labels(
     if not torch.isfinite(labels).all():
         raise ValueError(f"{what}: labels contain NaN or infinite values")
     return points.to(torch.float64), labels.to(torch.float64)
+
+
+def check_point_cloud(cloud: np.ndarray | torch.Tensor) -> np.ndarray:
+    """Validate a scene point cloud: shape (P, 3), P >= 1, finite; return it as float64 numpy."""
+    c = np.asarray(cloud.cpu() if torch.is_tensor(cloud) else cloud, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise ValueError(f"point cloud must have shape (P, 3), got {c.shape}")
+    if c.shape[0] == 0:
+        raise ValueError("point cloud is empty")
+    if not np.isfinite(c).all():
+        raise ValueError("point cloud contains NaN or infinite values")
+    return c
 
 
 class GPISData:

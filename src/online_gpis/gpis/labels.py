@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from online_gpis.gpis.data import check_point_cloud
+
 
 @dataclass(frozen=True)
 class LabelledPoints:
@@ -186,13 +188,7 @@ class VisualLabeller:
                 f"depth image shape {depth.shape} does not match the camera "
                 f"({camera.height}, {camera.width})"
             )
-        cloud = np.asarray(cloud, dtype=np.float64)
-        if cloud.ndim != 2 or cloud.shape[1] != 3:
-            raise ValueError(f"point cloud must have shape (P, 3), got {cloud.shape}")
-        if cloud.shape[0] == 0:
-            raise ValueError("point cloud is empty")
-        if not np.isfinite(cloud).all():
-            raise ValueError("point cloud contains NaN or infinite values")
+        cloud = check_point_cloud(cloud)
         if not r_c > 0:
             raise ValueError(f"contact radius r_c must be > 0, got {r_c}")
         self.camera = camera

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from online_gpis.gpis.data import check_point_cloud
+
 
 class ConstantPrior:
     """m(x) = value."""
@@ -67,13 +69,7 @@ class VoxelGridPrior:
         ``bounds`` = (lo, hi) corners of the grid; defaults to the cloud's bounding box padded by
         one voxel. Points outside the bounds are ignored.
         """
-        c = torch.as_tensor(cloud, dtype=torch.float64)
-        if c.ndim != 2 or c.shape[1] != 3:
-            raise ValueError(f"point cloud must have shape (P, 3), got {tuple(c.shape)}")
-        if c.shape[0] == 0:
-            raise ValueError("point cloud is empty: cannot build a voxel prior")
-        if not torch.isfinite(c).all():
-            raise ValueError("point cloud contains NaN or infinite values")
+        c = torch.as_tensor(check_point_cloud(cloud))
         if not voxel_size > 0:
             raise ValueError(f"voxel_size must be > 0, got {voxel_size}")
         if bounds is None:
