@@ -19,6 +19,7 @@ from online_gpis.baselines.tampc import (
     goal_cost,
     is_stuck,
     make_tampc,
+    rbf_unit,
     select_trap,
     tampc_config,
     trap_unit_cost,
@@ -210,6 +211,34 @@ def _step(ctrl: TAMPC, x: torch.Tensor, u: torch.Tensor, blocked: bool = False) 
         xn[:2] += STEP * u
     ctrl.observe(x, u, xn)
     return xn
+
+
+def _stalled_inputs() -> torch.Tensor:
+    """(50, 7) inputs in lengthscale units as a stalled robot makes them (found in a Peg-U run):
+    a few clusters of near-identical transitions, one dimension scaled by a ~1e-6 lengthscale."""
+    g = torch.Generator().manual_seed(0)
+    scale = torch.tensor([0.3, 1e6, 0, 0.2, 100, 1.5, 2.0], dtype=torch.float64)
+    jitter = torch.tensor([0.01, 0, 0, 0.01, 1, 0.1, 0.1], dtype=torch.float64)
+    for _ in range(10):  # the 10th draw of this recipe makes cdist's matmul-form Gram indefinite
+        base = torch.randn(12, 7, generator=g, dtype=torch.float64) * scale
+        idx = torch.randint(0, 12, (50,), generator=g)
+        z = base[idx] + torch.randn(50, 7, generator=g, dtype=torch.float64) * jitter
+    return z
+
+
+def test_rbf_gram_stays_positive_definite_for_huge_scaled_inputs():
+    zs = _stalled_inputs()
+    eye = torch.eye(50, dtype=torch.float64)
+    naive = 1.2 * torch.exp(-0.5 * torch.cdist(zs, zs) ** 2) + 1e-4 * eye  # cdist's matmul form
+    assert torch.linalg.eigvalsh(naive).min() < 0  # the failure this guards against
+    exact = torch.exp(-0.5 * ((zs[:, None] - zs[None]) ** 2).sum(-1))
+    k = rbf_unit(zs, zs)
+    assert torch.allclose(k, exact, atol=1e-12, rtol=0)
+    assert torch.linalg.eigvalsh(1.2 * k + 1e-4 * eye).min() > 0
+    # ordinary inputs take the matmul path and agree with the explicit form too
+    za, zb = torch.randn(3, 40, 7, dtype=torch.float64), torch.randn(3, 30, 7, dtype=torch.float64)
+    ref = torch.exp(-0.5 * ((za[:, :, None] - zb[:, None]) ** 2).sum(-1))
+    assert torch.allclose(rbf_unit(za, zb), ref, atol=1e-12, rtol=0)
 
 
 def test_mode_transitions():

@@ -109,7 +109,11 @@ def test_trial_spec_key_and_validation() -> None:
         TrialSpec("peg-t", "gpis", -1)
     with pytest.raises(ConfigError):
         TrialSpec("peg-t", "gpis", 0, ("no-equals",))
-    assert len(make_trials(["a", "b"], ["m"], 3)) == 6
+    grid = make_trials(["a", "b"], ["m", "n"], 3)
+    assert len(grid) == 12 and len(set(grid)) == 12
+    # seed-major: every (task, method) cell gets seed 0 before any gets seed 1
+    assert [t.seed for t in grid[:4]] == [0, 0, 0, 0] and grid[4].seed == 1
+    assert [(t.task, t.method) for t in grid[:4]] == [("a", "m"), ("a", "n"), ("b", "m"), ("b", "n")]
 
 
 def test_resolve_trial_fn_by_name() -> None:

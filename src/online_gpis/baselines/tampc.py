@@ -35,6 +35,7 @@ from typing import Any, Literal
 
 import gpytorch
 import torch
+from linear_operator.utils.cholesky import psd_safe_cholesky
 from pytorch_mppi import MPPI
 
 from online_gpis.baselines.bandit import KalmanBandit, convex_arms
@@ -272,6 +273,34 @@ def select_trap(
 # ----------------------------------------------------------------------------- online error GP
 
 
+# Above this squared norm (in lengthscale units) the matmul form of the squared distance loses
+# more than ~1e-10 of the exponent to cancellation (2.2e-16 x |z|^2), so distances are taken from
+# explicit differences instead. Fits drive a lengthscale to ~1e-6 when the robot stalls, giving
+# |z| ~ 1e6, and then the matmul form makes the Gram matrix indefinite.
+_MM_SAFE_SQNORM = 1e6
+
+
+def rbf_unit(za: torch.Tensor, zb: torch.Tensor) -> torch.Tensor:
+    """exp(-|a - b|^2 / 2) for inputs already divided by their lengthscales.
+
+    Args:
+        za: (..., A, d); zb: (..., B, d).
+
+    Returns:
+        (..., A, B). One batched matmul of augmented vectors when the inputs are small enough for
+        its cancellation error to be negligible, explicit differences otherwise.
+    """
+    big = max(float((za * za).sum(-1).max()), float((zb * zb).sum(-1).max()))
+    if big > _MM_SAFE_SQNORM:
+        d2 = torch.cdist(za, zb, compute_mode="donot_use_mm_for_euclid_dist").square_()
+        return d2.mul_(-0.5).exp_()
+    ones_a, ones_b = torch.ones_like(za[..., :1]), torch.ones_like(zb[..., :1])
+    # -d2 / 2 = a.b - |a|^2 / 2 - |b|^2 / 2
+    a = torch.cat([za, -0.5 * (za * za).sum(-1, keepdim=True), ones_a], -1)  # (..., A, d + 2)
+    b = torch.cat([zb, ones_b, -0.5 * (zb * zb).sum(-1, keepdim=True)], -1)  # (..., B, d + 2)
+    return torch.matmul(a, b.transpose(-1, -2)).clamp_max_(0.0).exp_()
+
+
 class _BatchRBFGP(gpytorch.models.ExactGP):
     """Independent RBF GPs, one per output dimension, as a gpytorch batch of size nx."""
 
@@ -391,10 +420,18 @@ class ResidualGP:
         self._noise = self.likelihood.noise.detach().reshape(self.nx)  # (nx,)
         self._const = self.model.mean_module.constant.detach().reshape(self.nx)  # (nx,)
         self._zs = zn / self._ls  # (nx, N, d_in)
-        kzz = self._os[:, None, None] * torch.exp(-0.5 * torch.cdist(self._zs, self._zs) ** 2)
+        kzz = self._os[:, None, None] * rbf_unit(self._zs, self._zs)
         kzz = kzz + self._noise[:, None, None] * torch.eye(zn.shape[-2], dtype=self.dtype, device=self.device)
-        self._chol = torch.linalg.cholesky(kzz)  # (nx, N, N)
+        # with the jitter retries of gpytorch's own training path, as a last resort
+        self._chol = psd_safe_cholesky(kzz)  # (nx, N, N)
         self._alpha = torch.cholesky_solve((yn - self._const[:, None]).unsqueeze(-1), self._chol)
+        # Query-time L^-T: v^T = k_xZ L^-T is then one batched matmul per rollout step (a trsm on
+        # (nx, N, B) costs more on CPU).
+        eye = torch.eye(zn.shape[-2], dtype=self.dtype, device=self.device).expand_as(self._chol)
+        linv_t = torch.linalg.solve_triangular(self._chol, eye, upper=False).transpose(-1, -2)
+        # the output scale is folded in here, so queries need only exp(-d2 / 2)
+        self._linv_t = (self._os[:, None, None] * linv_t).contiguous()  # (nx, N, N)
+        self._alpha_os = self._os[:, None, None] * self._alpha  # (nx, N, 1)
 
     @torch.no_grad()
     def predict(self, state: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -411,10 +448,10 @@ class ResidualGP:
             raise RuntimeError("predict before fit")
         z = torch.cat([state, action], dim=-1).to(self.device, self.dtype)  # (B, nx + nu)
         zs = ((z - self.in_mean) / self.in_scale) / self._ls  # (nx, B, d_in)
-        kxz = self._os[:, None, None] * torch.exp(-0.5 * torch.cdist(zs, self._zs) ** 2)  # (nx, B, N)
-        mean = self._const[:, None] + (kxz @ self._alpha).squeeze(-1)  # (nx, B)
-        v = torch.linalg.solve_triangular(self._chol, kxz.transpose(-1, -2), upper=False)  # (nx, N, B)
-        var = self._os[:, None] - (v**2).sum(-2) + self._noise[:, None]  # (nx, B)
+        kxz = rbf_unit(zs, self._zs)  # (nx, B, N), without the output scale (folded into the cache)
+        mean = self._const[:, None] + torch.bmm(kxz, self._alpha_os).squeeze(-1)  # (nx, B)
+        v2 = torch.bmm(kxz, self._linv_t).square_()  # (nx, B, N): (k_xZ L^-T)^2
+        var = self._os[:, None] + self._noise[:, None] - v2.sum(-1)  # (nx, B)
         return mean, var.clamp_min(0.0)
 
     @torch.no_grad()

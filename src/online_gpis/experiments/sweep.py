@@ -132,14 +132,18 @@ def make_trials(
     seeds: int | Iterable[int],
     overrides: Sequence[str] = (),
 ) -> list[TrialSpec]:
-    """The grid ``tasks x methods x seeds`` (``seeds=30`` means seeds 0..29)."""
+    """The grid ``tasks x methods x seeds`` (``seeds=30`` means seeds 0..29), seed-major.
+
+    Seed-major order (seed 0 of every task and method, then seed 1, ...) means a sweep stopped
+    halfway has about the same number of finished seeds in every cell of the table.
+    """
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     ov = tuple(overrides)
     return [
         TrialSpec(task, method, seed, ov)
+        for seed in seed_list
         for task in tasks
         for method in methods
-        for seed in seed_list
     ]
 
 
