@@ -75,3 +75,59 @@ def matern(
             return k, None
         return k, poly.mul_(e).mul_(5.0 * outputscale / (3.0 * lengthscale**2))
     raise ValueError(f"Matern nu must be one of {SUPPORTED_NU}, got {nu}")
+
+
+# ----------------------------------------------------------------------------- fused query path
+# The posterior's hot loop works in "unit" form: inputs scaled by sqrt(2 nu) / l so that one
+# small matmul gives a^2 directly, and the output scale and gradient constants folded into the
+# weight vectors, so each (m, N) chunk sees ~7 elementwise passes instead of ~14.
+
+
+def aug_train(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """Right factor (N, 5) of the squared distance: ``aug_query(q, s) @ aug_train(x, s).T``
+    equals ``|s (q - x)|^2`` (up to rounding; clamp at 0). x: (N, 3)."""
+    xs = x * scale
+    return torch.cat([-2.0 * xs, torch.ones_like(xs[:, :1]), (xs * xs).sum(-1, keepdim=True)], -1)
+
+
+def aug_query(q: torch.Tensor, scale: float) -> torch.Tensor:
+    """Left factor (m, 5) of the squared distance for queries q (m, 3); see :func:`aug_train`."""
+    qs = q * scale
+    return torch.cat([qs, (qs * qs).sum(-1, keepdim=True), torch.ones_like(qs[:, :1])], -1)
+
+
+def grad_const(nu: float) -> float:
+    """The constant h0 in ``dk/dx = -(s2 / l^2) h0 h(a) (x - x')`` (see :func:`matern_unit`)."""
+    return {0.5: 1.0, 1.5: 3.0, 2.5: 5.0 / 3.0}[check_nu(nu)]
+
+
+def matern_unit(
+    a2: torch.Tensor, nu: float, grad: bool = False
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Unit Matern kernel from scaled squared distances, consuming ``a2`` in place.
+
+    Args:
+        a2: (m, N) values of ``a^2 = 2 nu r^2 / l^2`` (overwritten).
+        nu: 0.5, 1.5 or 2.5.
+        grad: also return h.
+
+    Returns:
+        ``k_u`` with ``k = s2 k_u``, and (if grad) ``h`` with
+        ``dk/dx = -(s2 / l^2) grad_const(nu) h (x - x')``:
+        nu 0.5: ``k_u = e^-a``, ``h = e^-a / a`` (0 at a = 0);
+        nu 1.5: ``k_u = (1 + a) e^-a``, ``h = e^-a``;
+        nu 2.5: ``k_u = (1 + a + a^2 / 3) e^-a``, ``h = (1 + a) e^-a``.
+    """
+    a = a2.clamp_min_(0.0).sqrt_()
+    e = a.neg().exp_()
+    if nu == 0.5:
+        h = torch.where(a > 0, e / a.clamp_min_(1e-300), torch.zeros_like(a)) if grad else None
+        return e, h
+    if nu == 1.5:
+        # k_u = a e + e, in the storage of a; e itself is h
+        return a.mul_(e).add_(e), (e if grad else None)
+    if nu == 2.5:
+        h = (a + 1.0).mul_(e)
+        k = a.mul_(a).mul_(e).div_(3.0).add_(h)
+        return k, (h if grad else None)
+    raise ValueError(f"Matern nu must be one of {SUPPORTED_NU}, got {nu}")

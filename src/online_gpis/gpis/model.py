@@ -33,7 +33,15 @@ import torch
 
 from online_gpis.config import check
 from online_gpis.gpis.data import GPISData, validate_points_labels
-from online_gpis.gpis.kernels import SUPPORTED_NU, matern, sq_dist
+from online_gpis.gpis.kernels import (
+    SUPPORTED_NU,
+    aug_query,
+    aug_train,
+    grad_const,
+    matern,
+    matern_unit,
+    sq_dist,
+)
 from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
 
 VarMode = Literal["none", "screen", "fast", "all"]
@@ -146,11 +154,29 @@ class _Cache:
     chol: torch.Tensor  # (N, N) lower
     alpha: torch.Tensor  # (N,)
     chol32: torch.Tensor | None
+    nu: float
     lengthscale: float
     outputscale: float
     noise: float
     #: obstacle sets keyed by use_uncertainty, computed once per update
     obstacles: dict[bool, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
+    # --- the fused query path (see kernels.matern_unit), built once per factorisation
+    #: sqrt(2 nu) / l: inputs in these units give a = scale r
+    scale: float = 0.0
+    #: (N, 5) right factor of a^2 (kernels.aug_train)
+    x_aug: torch.Tensor | None = None
+    #: (N,) s2 alpha: mean = k_u @ alpha_s
+    alpha_s: torch.Tensor | None = None
+    #: (N, 4) (s2 h0 / l^2) [alpha x, alpha]: with G = h @ grad_op, grad = G[:, :3] - q G[:, 3]
+    grad_op: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        nu = self.nu
+        self.scale = math.sqrt(2.0 * nu) / self.lengthscale
+        self.x_aug = aug_train(self.x, self.scale)
+        self.alpha_s = self.outputscale * self.alpha
+        c = self.outputscale * grad_const(nu) / self.lengthscale**2
+        self.grad_op = c * torch.cat([self.alpha[:, None] * self.x, self.alpha[:, None]], -1)
 
 
 class GPIS:
@@ -289,7 +315,7 @@ class GPIS:
                 raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
         alpha = torch.cholesky_solve(self._residual().unsqueeze(-1), chol).squeeze(-1)
         self._cache = _Cache(
-            x, chol, alpha, None, self.lengthscale, self.outputscale, self.noise
+            x, chol, alpha, None, self.cfg.nu, self.lengthscale, self.outputscale, self.noise
         )
 
     def _ready(self) -> _Cache | None:
@@ -331,26 +357,27 @@ class GPIS:
         if var != "none":
             v = torch.full((m_total,), s2, dtype=torch.float64, device=self.device)
         if cache is not None:
-            nu, ls = self.cfg.nu, cache.lengthscale
+            nu = self.cfg.nu
             step = self._chunk(cache.x.shape[0])
             for lo in range(0, m_total, step):
                 qc = q[lo : lo + step]  # (m, 3)
-                kq, c = matern(sq_dist(qc, cache.x), nu, ls, cache.outputscale, grad=grad)  # (m, N)
-                mean[lo : lo + step] += kq @ cache.alpha
+                a2 = aug_query(qc, cache.scale) @ cache.x_aug.T  # (m, N): a^2
+                ku, h = matern_unit(a2, nu, grad=grad)  # (m, N): k / s2, gradient weights
+                mean[lo : lo + step] += ku @ cache.alpha_s
                 if grad:
-                    w = c * cache.alpha  # (m, N)
-                    g[lo : lo + step] = w @ cache.x - qc * w.sum(-1, keepdim=True)
+                    gh = h @ cache.grad_op  # (m, 4)
+                    g[lo : lo + step] = gh[:, :3] - qc * gh[:, 3:]
                 if var == "all":
-                    v[lo : lo + step] = self._solve_var(kq, cache)
+                    v[lo : lo + step] = self._solve_var(ku, cache)
                 elif var == "fast":
-                    v[lo : lo + step] = self._solve_var(kq, cache, torch.float32)
+                    v[lo : lo + step] = self._solve_var(ku, cache, torch.float32)
             if var in ("screen", "fast"):
                 thresh = max(-self.z, 0.0) * math.sqrt(cache.outputscale)
                 idx = torch.nonzero(mean <= thresh).squeeze(-1)
                 for lo in range(0, idx.numel(), step):
                     sel = idx[lo : lo + step]
-                    kq, _ = matern(sq_dist(q[sel], cache.x), nu, ls, cache.outputscale)
-                    v[sel] = self._solve_var(kq, cache)
+                    ku, _ = matern_unit(aug_query(q[sel], cache.scale) @ cache.x_aug.T, nu)
+                    v[sel] = self._solve_var(ku, cache)
         post = Posterior(mean=mean.reshape(lead).to(out_dtype))
         if grad:
             post.grad = g.reshape(*lead, 3).to(out_dtype)
@@ -365,15 +392,17 @@ class GPIS:
         return post
 
     @staticmethod
-    def _solve_var(kq: torch.Tensor, cache: _Cache, dtype: torch.dtype = torch.float64) -> torch.Tensor:
-        """Latent variance s2 - ||L^-1 k||^2 for a chunk kq (m, N) -> (m,), float64 out."""
+    def _solve_var(ku: torch.Tensor, cache: _Cache, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+        """Latent variance s2 - s2^2 ||L^-1 k_u||^2 for a chunk of unit kernels ku (m, N) -> (m,),
+        float64 out (k = s2 k_u)."""
         chol = cache.chol
         if dtype != torch.float64:
             if cache.chol32 is None:
                 cache.chol32 = cache.chol.to(dtype)
             chol = cache.chol32
-        w = torch.linalg.solve_triangular(chol, kq.T.to(dtype), upper=False)  # (N, m)
-        return (cache.outputscale - (w * w).sum(0).double()).clamp_min(0.0)
+        w = torch.linalg.solve_triangular(chol, ku.T.to(dtype), upper=False)  # (N, m)
+        s2 = cache.outputscale
+        return (s2 - (s2 * s2) * (w * w).sum(0).double()).clamp_min(0.0)
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """Posterior mean (...) at x (..., 3)."""
