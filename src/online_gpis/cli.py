@@ -100,6 +100,15 @@ def cmd_figures(args: argparse.Namespace) -> int:
         raise ConfigError(f"no finished trials under {results}")
     path = plot_comparison(rows, results / "comparison.png")
     print(f"comparison: {path}")
+    for key in args.trial or []:
+        from online_gpis.experiments.figures import replot_trial
+
+        trial = results / key
+        if not (trial / "summary.json").is_file():
+            known = sorted(str(r["key"]) for r in rows if r.get("key"))[:5]
+            raise ConfigError(f"no finished trial {key!r} under {results} (keys look like {known})")
+        out = results / f"fig2_{key.replace('/', '_')}.png"
+        print(f"Fig. 2 style plot of {key}: {replot_trial(trial, out)}")
     figs = sorted(results.glob("*/*/seed-*/figure.png"))
     print(f"per-trial Fig. 2 style plots: {len(figs)} (e.g. {figs[0]})" if figs else "")
     return 0
@@ -149,8 +158,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results")
     p.set_defaults(func=cmd_table)
 
-    p = sub.add_parser("figures", help="comparison plots from a results folder")
+    p = sub.add_parser(
+        "figures",
+        help="per-task comparison with the paper, and Fig. 2 style plots of chosen trials",
+    )
     p.add_argument("results")
+    p.add_argument(
+        "--trial", action="append", metavar="KEY",
+        help="redraw this trial's Fig. 2 style plot from its folder, e.g. peg-u/tampc/seed-003 "
+        "(repeatable); written as <results>/fig2_<key>.png",
+    )
     p.set_defaults(func=cmd_figures)
     return parser
 

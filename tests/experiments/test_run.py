@@ -68,3 +68,24 @@ def test_cli_run_point(tmp_path, capsys):
     out = capsys.readouterr().out
     assert rc == 0 and "SUCCESS" in out and "figure:" in out
     assert main(["config", "--task", "peg-t", "--set", "gpis.bogus=1"]) == 2
+
+
+def test_figures_redraws_a_chosen_trial_from_its_folder(tmp_path, capsys):
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    from online_gpis.cli import main
+
+    res = tmp_path / "res"
+    cfg = make_config("point", "gpis", 3, ["mppi.samples=100", "max_steps=15"])
+    run_episode(cfg, res / "point" / "gpis" / "seed-003", progress=False)
+    assert main(["figures", str(res), "--trial", "point/gpis/seed-003"]) == 0
+    out = capsys.readouterr().out
+    fig2 = res / "fig2_point_gpis_seed-003.png"
+    assert "Fig. 2 style plot of point/gpis/seed-003" in out and fig2.is_file()
+    # the redrawn plot (trajectory, surface and O rebuilt from the files) is the episode's own
+    a = mpimg.imread(res / "point" / "gpis" / "seed-003" / "figure.png")
+    b = mpimg.imread(fig2)
+    assert a.shape == b.shape and np.abs(a - b).max() < 0.02
+    assert main(["figures", str(res), "--trial", "point/gpis/seed-009"]) == 2
+    assert "no finished trial 'point/gpis/seed-009'" in capsys.readouterr().err

@@ -278,3 +278,31 @@ def test_fast_variance_is_exact_where_the_indicator_can_fire():
     assert fast.var_exact.any() and not fast.var_exact.all()
     torch.testing.assert_close(fast.var[fast.var_exact], full.var[fast.var_exact])
     assert (fast.var - full.var).abs().max() < 1e-4 * g.outputscale
+
+
+def test_save_and_load_npz_round_trip(tmp_path):
+    g = torch.Generator().manual_seed(4)
+    gpis = GPIS(GPISConfig(nu=2.5, fit_steps=2, d_max=40))
+    gpis.seed_goals(torch.tensor([[0.5, 0.5, 0.0]], dtype=torch.float64))
+    for _ in range(3):
+        gpis.update(torch.rand(8, 3, generator=g, dtype=torch.float64),
+                    torch.rand(8, generator=g, dtype=torch.float64) * 2 - 1)
+    path = str(tmp_path / "g.npz")
+    gpis.save_npz(path)
+    back = GPIS.load_npz(path, GPISConfig(nu=2.5, d_max=40))
+    assert (back.lengthscale, back.outputscale, back.noise) == (
+        gpis.lengthscale, gpis.outputscale, gpis.noise)
+    assert torch.equal(back.data.pinned, gpis.data.pinned) and torch.equal(back.data.stamps, gpis.data.stamps)
+    q = torch.rand(50, 3, generator=g, dtype=torch.float64)
+    a, b = gpis.posterior(q, var="all", grad=True), back.posterior(q, var="all", grad=True)
+    assert torch.allclose(a.mean, b.mean, atol=1e-12) and torch.allclose(a.var, b.var, atol=1e-12)
+    assert torch.allclose(a.grad, b.grad, atol=1e-12)
+    # later additions keep the age order (new stamps after the restored ones)
+    back.add(torch.zeros(1, 3, dtype=torch.float64), torch.ones(1, dtype=torch.float64))
+    assert int(back.data.stamps[-1]) == int(gpis.data.stamps.max()) + 1
+    with pytest.raises(ValueError, match="nu=2.5"):
+        GPIS.load_npz(path, GPISConfig(nu=1.5))
+    with pytest.raises(ValueError, match="capacity"):
+        GPIS.load_npz(path, GPISConfig(nu=2.5, d_max=10))
+    with pytest.raises(ValueError, match="voxel prior"):
+        GPIS.load_npz(path, GPISConfig(nu=2.5, prior="voxel"))

@@ -76,3 +76,56 @@ def plot_episode(
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
+
+
+def replot_trial(trial_dir: str | Path, path: str | Path | None = None, resolution: int = 160) -> Path:
+    """Redraw a finished trial's Fig. 2 style plot from its run folder alone.
+
+    Reads ``config.json`` (task, layout, seed, GPIS and cost settings), ``steps.csv`` (the
+    states), ``summary.json`` (outcome) and, when present, ``gpis.npz`` (the final data and
+    hyperparameters, factorised without a refit). The start state and goal come from resetting
+    the task with the trial's seed, so the layout must still load.
+
+    Args:
+        trial_dir: a trial's folder, e.g. ``results/peg/peg-u/tampc/seed-003``.
+        path: image to write; default ``<trial_dir>/figure.png``.
+        resolution: grid points per axis for the surface.
+    """
+    import csv
+    import json
+
+    from online_gpis.config import from_dict
+    from online_gpis.experiments.run import RunConfig, bind_task
+    from online_gpis.gpis.model import GPIS
+
+    trial = Path(trial_dir)
+    for name in ("config.json", "steps.csv", "summary.json"):
+        if not (trial / name).is_file():
+            raise FileNotFoundError(f"{trial} is not a finished run folder: {name} is missing")
+    cfg = from_dict(RunConfig, json.loads((trial / "config.json").read_text())["config"])
+    summary = json.loads((trial / "summary.json").read_text())
+    with open(trial / "steps.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    binding = bind_task(cfg)
+    try:
+        obs, _ = binding.env.reset(seed=cfg.seed)
+        goal = np.asarray(binding.env.goal, dtype=np.float64)
+    finally:
+        close = getattr(binding.env, "close", None)
+        if close is not None:
+            close()
+    nx = binding.nx
+    states = [np.asarray(obs, dtype=np.float64)[:nx]]
+    states += [np.array([float(r[f"x{i}"]) for i in range(nx)]) for r in rows]
+    gpis = None
+    if (trial / "gpis.npz").is_file():
+        gpis = GPIS.load_npz(str(trial / "gpis.npz"), cfg.gpis)
+        if len(gpis) == 0:
+            gpis = None
+    outcome = "success" if summary.get("success") else "failure"
+    return plot_episode(
+        path if path is not None else trial / "figure.png", np.stack(states), binding.walls_xy, goal,
+        gpis=gpis, title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}: {outcome} in "
+        f"{summary.get('steps')} steps", use_uncertainty=cfg.cost.use_uncertainty,
+        resolution=resolution,
+    )

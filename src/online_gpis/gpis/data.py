@@ -125,3 +125,26 @@ class GPISData:
             "pinned": self.pinned.cpu(),
             "stamps": self.stamps.cpu(),
         }
+
+    def load_state_dict(self, state: dict[str, object]) -> None:
+        """Restore :meth:`state_dict` output (arrays or tensors); validated, data unchanged on error."""
+        pts = torch.as_tensor(np.asarray(state["points"]), dtype=torch.float64)
+        if pts.shape[0] == 0:
+            pts = pts.reshape(0, 3)
+        lab = torch.as_tensor(np.asarray(state["labels"]), dtype=torch.float64)
+        pin = torch.as_tensor(np.asarray(state["pinned"]), dtype=torch.bool)
+        stamps = torch.as_tensor(np.asarray(state["stamps"]), dtype=torch.int64)
+        n = pts.shape[0]
+        if n:
+            validate_points_labels(pts, lab, "state")
+        if pin.shape != (n,) or stamps.shape != (n,) or lab.shape != (n,):
+            raise ValueError(
+                f"state: {n} points but labels {tuple(lab.shape)}, pinned {tuple(pin.shape)}, "
+                f"stamps {tuple(stamps.shape)}"
+            )
+        if n > self.capacity:
+            raise ValueError(f"state holds {n} points, more than the capacity D_max={self.capacity}")
+        dev = self.device
+        self.points, self.labels = pts.to(dev), lab.to(dev)
+        self.pinned, self.stamps = pin.to(dev), stamps.to(dev)
+        self._counter = int(stamps.max()) + 1 if n else 0

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import gpytorch
 import numpy as np
@@ -444,6 +444,38 @@ class GPIS:
         d: dict[str, object] = dict(self.data.state_dict())
         d.update(lengthscale=self.lengthscale, outputscale=self.outputscale, noise=self.noise)
         return d
+
+    @classmethod
+    def load_npz(
+        cls,
+        path: str,
+        cfg: GPISConfig | None = None,
+        prior: Any | None = None,
+        device: torch.device | str = "cpu",
+    ) -> GPIS:
+        """A GPIS from :meth:`save_npz` output: data and hyperparameters as saved, factorised, not
+        refit (so its posterior is the one the run ended with).
+
+        Args:
+            cfg: the run's config (its ``nu`` and ``zeta`` must match the file); by default a
+                :class:`GPISConfig` with the file's ``nu`` and ``zeta``.
+            prior: the prior mean; required when ``cfg.prior == "voxel"`` (the grid is not saved).
+        """
+        z = np.load(path)
+        nu, zeta = float(z["nu"]), float(z["zeta"])
+        if cfg is None:
+            cfg = GPISConfig(nu=nu, zeta=zeta)
+        elif (cfg.nu, cfg.zeta) != (nu, zeta):
+            raise ValueError(f"{path}: saved with nu={nu}, zeta={zeta}; cfg has {cfg.nu}, {cfg.zeta}")
+        if cfg.prior == "voxel" and prior is None:
+            raise ValueError(f"{path}: the voxel prior is not stored in the file; pass prior=")
+        gpis = cls(cfg, prior=prior, device=device)
+        gpis.data.load_state_dict({k: z[k] for k in ("points", "labels", "pinned", "stamps")})
+        gpis.lengthscale = float(z["lengthscale"])
+        gpis.outputscale = float(z["outputscale"])
+        gpis.noise = float(z["noise"])
+        gpis.factorize()
+        return gpis
 
     def save_npz(self, path: str) -> None:
         """Write data and hyperparameters to an ``.npz`` file."""
