@@ -306,3 +306,24 @@ def test_save_and_load_npz_round_trip(tmp_path):
         GPIS.load_npz(path, GPISConfig(nu=2.5, d_max=10))
     with pytest.raises(ValueError, match="voxel prior"):
         GPIS.load_npz(path, GPISConfig(nu=2.5, prior="voxel"))
+
+
+@pytest.mark.parametrize("nu", [0.5, 1.5])
+def test_posterior_is_translation_invariant_far_from_the_origin(nu):
+    """Distances come from centred coordinates: a scene 100 m from the origin loses nothing."""
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(60, 3, generator=g, dtype=torch.float64) * 0.3
+    y = torch.rand(60, generator=g, dtype=torch.float64) * 2 - 1
+    q = torch.cat([x[:10], torch.rand(30, 3, generator=g, dtype=torch.float64) * 0.3])  # on and off data
+    shift = torch.tensor([100.0, -100.0, 50.0], dtype=torch.float64)
+    posts = []
+    for s in (torch.zeros(3, dtype=torch.float64), shift):
+        gpis = GPIS(GPISConfig(nu=nu, fit_steps=0, lengthscale_init=0.05))
+        gpis.update(x + s, y)
+        posts.append(gpis.posterior(q + s, var="all", grad=True))
+    a, b = posts
+    # nu = 0.5 keeps ~1e-7 near data points (the sqrt of the rounding in a^2); uncentred distances
+    # gave 3e-5 (mean) and 2e-3 (gradient) here
+    tol, gtol = (1e-6, 1e-5) if nu == 0.5 else (1e-9, 1e-8)
+    assert torch.allclose(a.mean, b.mean, atol=tol) and torch.allclose(a.var, b.var, atol=tol)
+    assert torch.allclose(a.grad, b.grad, atol=gtol)

@@ -83,6 +83,9 @@ def matern(
 # weight vectors, so each (m, N) chunk sees ~7 elementwise passes instead of ~14.
 
 
+_CUSP_A = 1e-5
+
+
 def aug_train(x: torch.Tensor, scale: float) -> torch.Tensor:
     """Right factor (N, 5) of the squared distance: ``aug_query(q, s) @ aug_train(x, s).T``
     equals ``|s (q - x)|^2`` (up to rounding; clamp at 0). x: (N, 3)."""
@@ -121,7 +124,9 @@ def matern_unit(
     a = a2.clamp_min_(0.0).sqrt_()
     e = a.neg().exp_()
     if nu == 0.5:
-        h = torch.where(a > 0, e / a.clamp_min_(1e-300), torch.zeros_like(a)) if grad else None
+        # The gradient has a cusp at r = 0; below a = 1e-5 (r < 1e-5 l, where the matmul-form
+        # distance is rounding noise: ~1.5e-8 |x - c| / l) it is set to 0 rather than divided by noise.
+        h = torch.where(a > _CUSP_A, e / a.clamp_min(_CUSP_A), torch.zeros_like(a)) if grad else None
         return e, h
     if nu == 1.5:
         # k_u = a e + e, in the storage of a; e itself is h

@@ -163,20 +163,25 @@ class _Cache:
     # --- the fused query path (see kernels.matern_unit), built once per factorisation
     #: sqrt(2 nu) / l: inputs in these units give a = scale r
     scale: float = 0.0
+    #: (3,) centroid of the data: distances are taken from centred coordinates, which keeps the
+    #: cancellation error of the matmul form (~1e-16 |x - c|^2 / l^2 in a^2) small far from the origin
+    centre: torch.Tensor | None = None
     #: (N, 5) right factor of a^2 (kernels.aug_train)
     x_aug: torch.Tensor | None = None
     #: (N,) s2 alpha: mean = k_u @ alpha_s
     alpha_s: torch.Tensor | None = None
-    #: (N, 4) (s2 h0 / l^2) [alpha x, alpha]: with G = h @ grad_op, grad = G[:, :3] - q G[:, 3]
+    #: (N, 4) (s2 h0 / l^2) [alpha (x - c), alpha]: G = h @ grad_op, grad = G[:, :3] - (q - c) G[:, 3]
     grad_op: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         nu = self.nu
         self.scale = math.sqrt(2.0 * nu) / self.lengthscale
-        self.x_aug = aug_train(self.x, self.scale)
+        self.centre = self.x.mean(0)
+        self.x_aug = aug_train(self.x - self.centre, self.scale)
         self.alpha_s = self.outputscale * self.alpha
         c = self.outputscale * grad_const(nu) / self.lengthscale**2
-        self.grad_op = c * torch.cat([self.alpha[:, None] * self.x, self.alpha[:, None]], -1)
+        xc = self.x - self.centre
+        self.grad_op = c * torch.cat([self.alpha[:, None] * xc, self.alpha[:, None]], -1)
 
 
 class GPIS:
@@ -301,7 +306,8 @@ class GPIS:
             self._cache = None
             return
         x = self.data.points
-        k, _ = matern(sq_dist(x, x), self.cfg.nu, self.lengthscale, self.outputscale)
+        xc = x - x.mean(0)  # centred: the matmul-form distances lose nothing far from the origin
+        k, _ = matern(sq_dist(xc, xc), self.cfg.nu, self.lengthscale, self.outputscale)
         k.diagonal().add_(self.noise)
         chol, info = torch.linalg.cholesky_ex(k)
         if int(info) != 0:
@@ -360,7 +366,7 @@ class GPIS:
             nu = self.cfg.nu
             step = self._chunk(cache.x.shape[0])
             for lo in range(0, m_total, step):
-                qc = q[lo : lo + step]  # (m, 3)
+                qc = q[lo : lo + step] - cache.centre  # (m, 3), centred
                 a2 = aug_query(qc, cache.scale) @ cache.x_aug.T  # (m, N): a^2
                 ku, h = matern_unit(a2, nu, grad=grad)  # (m, N): k / s2, gradient weights
                 mean[lo : lo + step] += ku @ cache.alpha_s
@@ -376,7 +382,8 @@ class GPIS:
                 idx = torch.nonzero(mean <= thresh).squeeze(-1)
                 for lo in range(0, idx.numel(), step):
                     sel = idx[lo : lo + step]
-                    ku, _ = matern_unit(aug_query(q[sel], cache.scale) @ cache.x_aug.T, nu)
+                    a2 = aug_query(q[sel] - cache.centre, cache.scale) @ cache.x_aug.T
+                    ku, _ = matern_unit(a2, nu)
                     v[sel] = self._solve_var(ku, cache)
         post = Posterior(mean=mean.reshape(lead).to(out_dtype))
         if grad:
