@@ -36,6 +36,21 @@ def test_gamma_tolerates_freespace_error_and_clips_at_one():
     torch.testing.assert_close(lab.visited_labels, torch.ones(2, dtype=torch.float64))
 
 
+def test_projection_ratio_reads_sliding_as_obstructed():
+    x_t = torch.zeros(3, 3)
+    x_pred = torch.tensor([[0.03, 0.03, 0.0], [0.03, 0.0, 0.0], [0.03, 0.0, 0.0]])  # diagonal, +x, +x
+    x_next = torch.tensor([[0.03, 0.0, 0.0], [0.0, 0.03, 0.0], [-0.03, 0.0, 0.0]])  # slide, sideways, back
+    dist = dynamics_labels(x_t, x_next, x_pred)
+    proj = dynamics_labels(x_t, x_next, x_pred, ratio="projection")
+    # eq. 2 (distance): 0.03 / 0.0424 = 0.707, sideways and backwards at full speed read as free
+    torch.testing.assert_close(dist.visited_labels, torch.tensor([2**-0.5, 1.0, 1.0], dtype=torch.float64))
+    # projection: (0.03 * 0.03) / (2 * 0.03^2) = 0.5; no progress -> 0; backwards floored at 0
+    torch.testing.assert_close(proj.visited_labels, torch.tensor([0.5, 0.0, 0.0], dtype=torch.float64))
+    torch.testing.assert_close(proj.pred_labels, torch.tensor([0.0, -1.0, -1.0], dtype=torch.float64))
+    with pytest.raises(ValueError, match="ratio"):
+        dynamics_labels(x_t, x_next, x_pred, ratio="angle")
+
+
 def test_zero_predicted_displacement():
     x_t = torch.zeros(2, 3)
     x_pred = torch.tensor([[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0]])

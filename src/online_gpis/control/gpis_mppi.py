@@ -180,7 +180,7 @@ class GPISMPPIController(Controller):
         comp = self.components(torch.stack([state.to(pred), next_state.to(pred), pred]))
         labels = dynamics_labels(
             comp[0], comp[1], comp[2], self.gpis.cfg.gamma, self.gpis.cfg.delta,
-            self.gpis.cfg.min_pred_disp,
+            self.gpis.cfg.min_pred_disp, self.gpis.cfg.label_ratio,
         )
         if self.visual is not None:
             labels = clean_labels(labels, self.visual(comp[1].double().cpu().numpy()))

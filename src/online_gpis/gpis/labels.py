@@ -70,6 +70,7 @@ def dynamics_labels(
     gamma: float = 1.0,
     delta: float = 1.0,
     min_pred_disp: float = 1e-6,
+    ratio: str = "distance",
 ) -> LabelledPoints:
     """Eqs. (2)-(3) per component, with Euclidean d_x.
 
@@ -80,7 +81,14 @@ def dynamics_labels(
         gamma: >= 1, freespace dynamics-error tolerance.
         delta: in (0, 1], interpolation of the predicted point between X_t and X^_t+1.
         min_pred_disp: predicted displacements at or below this (m) count as zero (see module doc).
+        ratio: "distance" (eq. 2: ``|X_t+1 - X_t| / |X^_t+1 - X_t|``) or "projection" (the
+            observed progress along the predicted direction, ``(X_t+1 - X_t) . (X^_t+1 - X_t) /
+            |X^_t+1 - X_t|^2``, floored at 0): with "distance" a push that slides along a wall
+            reads as nearly free (a diagonal push at 45 degrees gives ~0.7), with "projection" as
+            half obstructed (~0.5), and a push straight back gives 0 instead of up to 1.
     """
+    if ratio not in ("distance", "projection"):
+        raise ValueError(f"ratio must be 'distance' or 'projection', got {ratio!r}")
     if gamma < 1.0:
         raise ValueError(f"gamma must be >= 1, got {gamma}")
     if not 0.0 < delta <= 1.0:
@@ -93,11 +101,14 @@ def dynamics_labels(
             f"shapes differ: x_t {tuple(x_t.shape)}, x_next {tuple(x_next.shape)}, "
             f"x_pred {tuple(x_pred.shape)}"
         )
-    d_real = (x_next - x_t).norm(dim=-1)
     d_pred = (x_pred - x_t).norm(dim=-1)
     moving = d_pred > min_pred_disp
-    ratio = gamma * d_real / torch.where(moving, d_pred, torch.ones_like(d_pred))
-    y = torch.where(moving, ratio.clamp(max=1.0), torch.ones_like(ratio))
+    safe = torch.where(moving, d_pred, torch.ones_like(d_pred))
+    if ratio == "distance":
+        r = gamma * (x_next - x_t).norm(dim=-1) / safe
+    else:
+        r = gamma * ((x_next - x_t) * (x_pred - x_t)).sum(-1).clamp_min(0.0) / safe**2
+    y = torch.where(moving, r.clamp(max=1.0), torch.ones_like(r))
     pred = x_t + delta * (x_pred - x_t)
     return LabelledPoints(x_next, y, pred, 2.0 * y - 1.0, moving)
 

@@ -56,6 +56,10 @@ class GPISConfig:
     gamma: float = 1.0
     delta: float = 1.0
     min_pred_disp: float = 1e-6
+    #: the ratio of eq. 2: "distance" (the paper's, |dX_real| / |dX_pred|) or "projection" (the
+    #: progress along the predicted direction, dX_real . dX_pred / |dX_pred|^2; an option, not the
+    #: paper's: sliding along a wall then reads as obstructed, see docs/results.md)
+    label_ratio: Literal["distance", "projection"] = "distance"
     #: contact radius of the visual labels (m)
     r_c: float = 0.01
     d_max: int = 3000
@@ -87,6 +91,10 @@ class GPISConfig:
         check(self.nu in SUPPORTED_NU, f"nu must be one of {SUPPORTED_NU}, got {self.nu}")
         check(self.gamma >= 1.0, f"gamma must be >= 1, got {self.gamma}")
         check(0.0 < self.delta <= 1.0, f"delta must be in (0, 1], got {self.delta}")
+        check(
+            self.label_ratio in ("distance", "projection"),
+            f"label_ratio must be 'distance' or 'projection', got {self.label_ratio!r}",
+        )
         check(self.d_max >= 1, f"d_max must be >= 1, got {self.d_max}")
         check(0.0 < self.zeta < 1.0, f"zeta must be in (0, 1), got {self.zeta}")
         check(self.r_c > 0, f"r_c must be > 0, got {self.r_c}")
