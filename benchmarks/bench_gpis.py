@@ -10,7 +10,8 @@ M 187,500, n 25) it prints:
 * full query, as the controller issues it: mean + gradient + screened variance (exact wherever the
   indicator mu + Z sigma <= 0 can fire) for all M, and the variance of the exploration
   component s (M / n queries), exact ("all") and "fast" (float32 solves, float64 where the
-  indicator can fire: the controller's default for J_e);
+  indicator can fire: the controller's default for J_e); with one component (n = 1) a single
+  call, whose variance serves both;
 * the exact variance everywhere (for reference: what "screen" saves);
 * the straightforward GPyTorch path (``model(x)`` in eval mode, exact Cholesky forced,
   autograd for the gradient), timed on a subset and extrapolated linearly in M (which flatters
@@ -124,6 +125,9 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
     q_s = q[: n_query // n_comp]  # the exploration component's queries
 
     def full_query(mode: str = "all") -> None:
+        if n_comp == 1:  # as the controller does: the one component's variance serves J_e and the bound
+            gpis.posterior(q, var=mode, grad=True)
+            return
         gpis.posterior(q, var="screen", grad=True)
         gpis.posterior(q_s, var=mode)
 
@@ -151,7 +155,9 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
     print(f"  hyperparameters: lengthscale {gpis.lengthscale:.4f}, outputscale {gpis.outputscale:.3f},"
           f" noise {gpis.noise:.2e}")
     print(f"  update (add {2 * n_comp} + {fit_steps} Adam steps + refactor): {t_update * 1e3:9.1f} ms")
-    print(f"  full query (mean+grad+screened var on M, exact var on M/n): {t_query * 1e3:9.1f} ms"
+    what = ("mean+grad+exact var on M (n = 1)" if n_comp == 1
+            else "mean+grad+screened var on M, exact var on M/n")
+    print(f"  full query ({what}): {t_query * 1e3:9.1f} ms"
           f"   [variance solved for {frac * 100:.1f} % of M by the screen]")
     print(f"  same with the 'fast' J_e variance:                          {t_fast * 1e3:9.1f} ms")
     print(f"  exact variance on all M (+mean+grad), extrapolated:       {t_all * 1e3:9.1f} ms")
@@ -165,7 +171,7 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
           f"{rel(fast.var[fast.var_exact], ref_v[fast.var_exact]) if fast.var_exact.any() else 0:.1e}"
           f" | GPyTorch mean {float((gm - ref_m).abs().max()):.1e}, var rel {rel(gv, ref_v):.1e}")
     flops_mean = n_query * n_train * 20
-    flops_var = n_query / n_comp * n_train**2 + frac * n_query * n_train**2
+    flops_var = n_query / n_comp * n_train**2 + (frac * n_query * n_train**2 if n_comp > 1 else 0)
     print(f"  floor: mean+grad ~{flops_mean / 1e9:.2f} GFLOP, variance solves ~{flops_var / 1e9:.1f}"
           f" GFLOP (exact everywhere: {n_query * n_train**2 / 1e9:.1f} GFLOP)")
 
