@@ -417,7 +417,7 @@ class GPIS:
             chol = cache.chol32
         w = torch.linalg.solve_triangular(chol, ku.T.to(dtype), upper=False)  # (N, m)
         s2 = cache.outputscale
-        return (s2 - (s2 * s2) * (w * w).sum(0).double()).clamp_min(0.0)
+        return (s2 - (s2 * s2) * w.square_().sum(0).double()).clamp_min(0.0)
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """Posterior mean (...) at x (..., 3)."""
