@@ -42,6 +42,7 @@ from online_gpis.baselines.bandit import KalmanBandit, convex_arms
 from online_gpis.config import check
 from online_gpis.control.base import Controller
 from online_gpis.control.mppi import MPPIConfig
+from online_gpis.gpis.kernels import aug_query, aug_train
 
 Mode = Literal["nominal", "local", "recovery"]
 MODES: tuple[str, ...] = ("nominal", "local", "recovery")
@@ -290,15 +291,13 @@ def rbf_unit(za: torch.Tensor, zb: torch.Tensor) -> torch.Tensor:
         (..., A, B). One batched matmul of augmented vectors when the inputs are small enough for
         its cancellation error to be negligible, explicit differences otherwise.
     """
-    big = max(float((za * za).sum(-1).max()), float((zb * zb).sum(-1).max()))
-    if big > _MM_SAFE_SQNORM:
+    a, b = aug_query(za, 1.0), aug_train(zb, 1.0)  # (..., A, d + 2), (..., B, d + 2)
+    d = za.shape[-1]
+    if max(float(a[..., d].max()), float(b[..., d + 1].max())) > _MM_SAFE_SQNORM:
         d2 = torch.cdist(za, zb, compute_mode="donot_use_mm_for_euclid_dist").square_()
-        return d2.mul_(-0.5).exp_()
-    ones_a, ones_b = torch.ones_like(za[..., :1]), torch.ones_like(zb[..., :1])
-    # -d2 / 2 = a.b - |a|^2 / 2 - |b|^2 / 2
-    a = torch.cat([za, -0.5 * (za * za).sum(-1, keepdim=True), ones_a], -1)  # (..., A, d + 2)
-    b = torch.cat([zb, ones_b, -0.5 * (zb * zb).sum(-1, keepdim=True)], -1)  # (..., B, d + 2)
-    return torch.matmul(a, b.transpose(-1, -2)).clamp_max_(0.0).exp_()
+    else:
+        d2 = torch.matmul(a, b.transpose(-1, -2)).clamp_min_(0.0)
+    return d2.mul_(-0.5).exp_()
 
 
 class _BatchRBFGP(gpytorch.models.ExactGP):

@@ -87,16 +87,18 @@ _CUSP_A = 1e-5
 
 
 def aug_train(x: torch.Tensor, scale: float) -> torch.Tensor:
-    """Right factor (N, 5) of the squared distance: ``aug_query(q, s) @ aug_train(x, s).T``
-    equals ``|s (q - x)|^2`` (up to rounding; clamp at 0). x: (N, 3)."""
+    """Right factor (..., N, d + 2) of the squared distance: ``aug_query(q, s) @ aug_train(x, s)^T``
+    equals ``|s (q - x)|^2`` (up to rounding; clamp at 0). x: (..., N, d); column d + 1 holds
+    ``|s x|^2``."""
     xs = x * scale
-    return torch.cat([-2.0 * xs, torch.ones_like(xs[:, :1]), (xs * xs).sum(-1, keepdim=True)], -1)
+    return torch.cat([-2.0 * xs, torch.ones_like(xs[..., :1]), (xs * xs).sum(-1, keepdim=True)], -1)
 
 
 def aug_query(q: torch.Tensor, scale: float) -> torch.Tensor:
-    """Left factor (m, 5) of the squared distance for queries q (m, 3); see :func:`aug_train`."""
+    """Left factor (..., m, d + 2) of the squared distance for queries q (..., m, d); column d
+    holds ``|s q|^2``. See :func:`aug_train`."""
     qs = q * scale
-    return torch.cat([qs, (qs * qs).sum(-1, keepdim=True), torch.ones_like(qs[:, :1])], -1)
+    return torch.cat([qs, (qs * qs).sum(-1, keepdim=True), torch.ones_like(qs[..., :1])], -1)
 
 
 def grad_const(nu: float) -> float:

@@ -38,9 +38,7 @@ from online_gpis.gpis.kernels import (
     aug_query,
     aug_train,
     grad_const,
-    matern,
     matern_unit,
-    sq_dist,
 )
 from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
 
@@ -185,10 +183,10 @@ class _Cache:
         nu = self.nu
         self.scale = math.sqrt(2.0 * nu) / self.lengthscale
         self.centre = self.x.mean(0)
-        self.x_aug = aug_train(self.x - self.centre, self.scale)
+        xc = self.x - self.centre
+        self.x_aug = aug_train(xc, self.scale)
         self.alpha_s = self.outputscale * self.alpha
         c = self.outputscale * grad_const(nu) / self.lengthscale**2
-        xc = self.x - self.centre
         self.grad_op = c * torch.cat([self.alpha[:, None] * xc, self.alpha[:, None]], -1)
 
 
@@ -314,9 +312,12 @@ class GPIS:
             self._cache = None
             return
         x = self.data.points
-        xc = x - x.mean(0)  # centred: the matmul-form distances lose nothing far from the origin
-        k, _ = matern(sq_dist(xc, xc), self.cfg.nu, self.lengthscale, self.outputscale)
-        k.diagonal().add_(self.noise)
+        # the same unit-form kernel as the queries, on centred coordinates (the matmul-form
+        # distances lose nothing far from the origin)
+        xc = x - x.mean(0)
+        scale = math.sqrt(2.0 * self.cfg.nu) / self.lengthscale
+        k, _ = matern_unit(aug_query(xc, scale) @ aug_train(xc, scale).T, self.cfg.nu)
+        k.mul_(self.outputscale).diagonal().add_(self.noise)
         chol, info = torch.linalg.cholesky_ex(k)
         if int(info) != 0:
             # duplicated points with tiny noise: add jitter progressively
