@@ -2,9 +2,11 @@
 
     OMP_NUM_THREADS=1 python benchmarks/bench_controller.py --tasks peg-u,peg-i,peg-t --seeds 0,1
 
-Runs real episodes with the given method and reports, per task, the median / p90 controller time
-per step (labels + GPIS update + refit + MPPI plan, from ``steps.csv``), its split into update
-and plan, the mean physics time per step and the whole-episode wall time.
+Runs real episodes with the given method and reports, per episode, the median / p90 controller
+time per step (labels + GPIS update + refit + MPPI plan, from ``steps.csv``), its split into
+update and plan, the mean physics time per step, the whole-episode wall time and the final GPIS
+size N; then per task the median over all steps of all its episodes ("pooled") and the median of
+the episodes' medians.
 """
 
 from __future__ import annotations
@@ -31,7 +33,11 @@ def main() -> None:
     print(f"{'task':8s} {'seed':>4s} {'ok':>3s} {'steps':>5s} {'ctrl med ms':>11s} {'p90':>7s} "
           f"{'update':>7s} {'plan':>7s} {'physics':>8s} {'wall s':>7s} {'N':>5s}")
     for task in args.tasks.split(","):
-        for seed in (int(s) for s in args.seeds.split(",")):
+        pooled: list[np.ndarray] = []
+        medians: list[float] = []
+        wins = 0
+        seeds = [int(s) for s in args.seeds.split(",")]
+        for seed in seeds:
             cfg = make_config(task, args.method, seed,
                               [f"max_steps={args.max_steps}", f"threads={args.threads}", "figure=false"])
             with tempfile.TemporaryDirectory() as tmp:
@@ -44,7 +50,14 @@ def main() -> None:
             env = np.array([float(r["env_s"]) for r in rows]) * 1e3
             print(f"{task:8s} {seed:4d} {int(s['success']):3d} {s['steps']:5d} {np.median(ctrl):11.1f} "
                   f"{np.percentile(ctrl, 90):7.1f} {np.median(upd):7.1f} {np.median(plan):7.1f} "
-                  f"{env.mean():8.1f} {s['wall_s']:7.1f} {s.get('gpis_size', 0):5d}")
+                  f"{env.mean():8.1f} {s['wall_s']:7.1f} {s.get('gpis_size', 0):5d}", flush=True)
+            pooled.append(ctrl)
+            medians.append(float(np.median(ctrl)))
+            wins += int(s["success"])
+        allc = np.concatenate(pooled)
+        print(f"{task:8s} summary: {wins}/{len(seeds)} succeeded; pooled median {np.median(allc):.1f} ms "
+              f"over {allc.size} steps (p90 {np.percentile(allc, 90):.1f}); median of episode "
+              f"medians {np.median(medians):.1f} ms (max {max(medians):.1f})", flush=True)
 
 
 if __name__ == "__main__":

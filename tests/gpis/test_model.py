@@ -327,3 +327,28 @@ def test_posterior_is_translation_invariant_far_from_the_origin(nu):
     tol, gtol = (1e-6, 1e-5) if nu == 0.5 else (1e-9, 1e-8)
     assert torch.allclose(a.mean, b.mean, atol=tol) and torch.allclose(a.var, b.var, atol=tol)
     assert torch.allclose(a.grad, b.grad, atol=gtol)
+
+
+@pytest.mark.parametrize("nu", [0.5, 1.5, 2.5])
+def test_chunk_and_block_sizes_do_not_change_the_posterior(nu):
+    """Chunks of a few queries and solve blocks of a few chunks (partial last ones) give what one
+    big chunk gives, in every variance mode; each screened row is solved exactly once."""
+    gen = torch.Generator().manual_seed(11)
+    x = torch.rand(150, 3, generator=gen, dtype=torch.float64)
+    y = (x.norm(dim=-1) - 0.8).sign()
+    q = torch.rand(1237, 3, generator=gen, dtype=torch.float64)
+    ref = GPIS(GPISConfig(nu=nu, fit_steps=0, chunk_elems=1 << 24, solve_elems=1 << 24))
+    # 64-row chunks, 3 per block
+    small = GPIS(GPISConfig(nu=nu, fit_steps=0, chunk_elems=1024, solve_elems=30000))
+    for g in (ref, small):
+        g.add(x, y)
+        g.set_hyperparameters(0.15, 0.7, 1e-4)
+    for var in ("all", "screen", "fast"):
+        a, b = ref.posterior(q, var=var, grad=True), small.posterior(q, var=var, grad=True)
+        torch.testing.assert_close(b.mean, a.mean, rtol=0, atol=1e-12)
+        torch.testing.assert_close(b.grad, a.grad, rtol=0, atol=1e-10)
+        assert torch.equal(a.var_exact, b.var_exact)
+        ex = a.var_exact
+        torch.testing.assert_close(b.var[ex], a.var[ex], rtol=0, atol=1e-12)
+        torch.testing.assert_close(b.var[~ex], a.var[~ex], rtol=0, atol=1e-5)
+        assert torch.equal(a.upper <= 0, b.upper <= 0)

@@ -48,8 +48,15 @@ def obstacle_cost(
     step_dir = step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     inward = -obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # (|O|, 3)
     align = (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
-    x = traj[:, 1:]  # (K, T, n, 3)
-    d2 = ((x.unsqueeze(-2) - obstacles) ** 2).sum(-1).clamp_min(min_dist**2)  # (K, T, n, |O|)
+    # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
+    # obstacles (the rounding, ~1e-7 |x - c|^2 in float32, is far below the min_dist^2 clamp)
+    c = obstacles.mean(0)
+    x = traj[:, 1:] - c  # (K, T, n, 3)
+    o = obstacles - c
+    d2 = torch.addmm(
+        (o * o).sum(-1), x.reshape(-1, 3), o.T, alpha=-2.0
+    ).reshape(*x.shape[:-1], n_obs)  # (K, T, n, |O|)
+    d2.add_((x * x).sum(-1, keepdim=True)).clamp_min_(min_dist**2)
     return (align / d2).sum(dim=(1, 2, 3)) / n_obs
 
 

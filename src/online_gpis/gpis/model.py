@@ -6,7 +6,8 @@ Design (see ``docs/gpis.md``):
   ``Interval`` constraints) by Adam on the exact marginal likelihood of the residual
   ``y - m(X)``, warm-started across updates (the optimiser and its moments persist), with
   Cholesky forced at every size (``max_cholesky_size`` raised, so GPyTorch never silently
-  switches to CG).
+  switches to CG). By default the loss's last link (the Gaussian log density of ``K``) is
+  differentiated in closed form (``gpis/mll.py``) instead of through the Cholesky factor.
 * Once per update the GPIS factorises ``K + s_n^2 I = L L^T`` in float64 and caches
   ``alpha = K^-1 (y - m(X))``.
 * Queries never call ``model(x)``: mean, gradient and variance are evaluated by this module's
@@ -15,10 +16,11 @@ Design (see ``docs/gpis.md``):
   ``mu <= max(-Z, 0) * sigma_max`` (``sigma <= sigma_max = sqrt(s2)``), so the variance is solved
   only there; elsewhere ``var`` reports the prior variance and ``upper`` a value of the right
   (positive) sign. ``Posterior.var_exact`` marks the entries that are exact.
-* ``var="fast"``: the variance everywhere, by float32 triangular solves (about twice as fast),
-  then again in float64 wherever the indicator can fire, so that the upper bound's sign is exact;
+* ``var="fast"``: the variance everywhere: in float64 wherever the indicator can fire (so that
+  the upper bound's sign is exact), by float32 triangular solves (about twice as fast) elsewhere;
   for the exploration cost, whose value is a reward and not a decision (error measured in
-  ``benchmarks/bench_gpis.py``).
+  ``benchmarks/bench_gpis.py``). Each row is solved once: the unit kernels of a block of
+  queries (``solve_elems``) are kept, split by the screen, and solved in two batched calls.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from online_gpis.gpis.kernels import (
     grad_const,
     matern_unit,
 )
+from online_gpis.gpis.mll import exact_mll_loss
 from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
 
 VarMode = Literal["none", "screen", "fast", "all"]
@@ -79,11 +82,19 @@ class GPISConfig:
     #: refit: Adam steps on the exact marginal likelihood after each update (0 = fixed kernel)
     fit_steps: int = 3
     fit_lr: float = 0.05
+    #: how the refit's loss is differentiated: "closed_form" (gpis.mll: the same loss as
+    #: GPyTorch's ExactMarginalLogLikelihood with its closed-form gradient, ~4x faster at
+    #: N = 440) or "gpytorch" (autograd through GPyTorch's Cholesky path)
+    fit_backend: Literal["closed_form", "gpytorch"] = "closed_form"
     min_fit_points: int = 3
     #: goal seeds are never removed by the D_max rule
     pin_goals: bool = True
-    #: queries per chunk are chosen so that chunk * N <= chunk_elems
+    #: queries per chunk are chosen so that chunk * N <= chunk_elems (the kernel's working set)
     chunk_elems: int = 1 << 16
+    #: screened variance ("screen", "fast"): unit kernels are held for blocks of whole chunks
+    #: with block * N <= solve_elems (at least one chunk; 2^19 float64 values = 4 MB), whose rows
+    #: are split by the screen and solved once each
+    solve_elems: int = 1 << 19
 
     def __post_init__(self) -> None:
         check(self.nu in SUPPORTED_NU, f"nu must be one of {SUPPORTED_NU}, got {self.nu}")
@@ -104,7 +115,12 @@ class GPISConfig:
             check(lo < init < hi, f"{name}_init {init} must lie strictly inside {(lo, hi)}")
         check(self.fit_steps >= 0, f"fit_steps must be >= 0, got {self.fit_steps}")
         check(self.fit_lr > 0, f"fit_lr must be > 0, got {self.fit_lr}")
+        check(
+            self.fit_backend in ("closed_form", "gpytorch"),
+            f"fit_backend must be 'closed_form' or 'gpytorch', got {self.fit_backend!r}",
+        )
         check(self.chunk_elems >= 1024, f"chunk_elems must be >= 1024, got {self.chunk_elems}")
+        check(self.solve_elems >= 1024, f"solve_elems must be >= 1024, got {self.solve_elems}")
 
     @property
     def z(self) -> float:
@@ -159,6 +175,7 @@ class _Cache:
     x: torch.Tensor  # (N, 3)
     chol: torch.Tensor  # (N, N) lower
     alpha: torch.Tensor  # (N,)
+    #: L^T (upper, contiguous) in float32 for the "fast" solves, made on first use
     chol32: torch.Tensor | None
     nu: float
     lengthscale: float
@@ -230,6 +247,7 @@ class GPIS:
         self._hyper: _HyperGP | None = None
         self._opt: torch.optim.Optimizer | None = None
         self._cache: _Cache | None = None
+        self._work: torch.Tensor | None = None
         self.z = self.cfg.z
         self.last_loss = float("nan")
 
@@ -279,12 +297,13 @@ class GPIS:
             assert opt is not None
             model.train()
             mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
+            closed = self.cfg.fit_backend == "closed_form"
             with gpytorch.settings.max_cholesky_size(1 << 30), gpytorch.settings.fast_computations(
                 log_prob=False, covar_root_decomposition=False, solves=False
             ):
                 for _ in range(steps):
                     opt.zero_grad(set_to_none=True)
-                    loss = -mll(model(x), y)
+                    loss = exact_mll_loss(model, x, y) if closed else -mll(model(x), y)
                     loss.backward()
                     opt.step()
             self.last_loss = float(loss.detach())
@@ -373,27 +392,35 @@ class GPIS:
             v = torch.full((m_total,), s2, dtype=torch.float64, device=self.device)
         if cache is not None:
             nu = self.cfg.nu
-            step = self._chunk(cache.x.shape[0])
-            for lo in range(0, m_total, step):
-                qc = q[lo : lo + step] - cache.centre  # (m, 3), centred
-                a2 = aug_query(qc, cache.scale) @ cache.x_aug.T  # (m, N): a^2
-                ku, h = matern_unit(a2, nu, grad=grad)  # (m, N): k / s2, gradient weights
-                mean[lo : lo + step] += ku @ cache.alpha_s
-                if grad:
-                    gh = h @ cache.grad_op  # (m, 4)
-                    g[lo : lo + step] = gh[:, :3] - qc * gh[:, 3:]
-                if var == "all":
-                    v[lo : lo + step] = self._solve_var(ku, cache)
-                elif var == "fast":
-                    v[lo : lo + step] = self._solve_var(ku, cache, torch.float32)
-            if var in ("screen", "fast"):
-                thresh = max(-self.z, 0.0) * math.sqrt(cache.outputscale)
-                idx = torch.nonzero(mean <= thresh).squeeze(-1)
-                for lo in range(0, idx.numel(), step):
-                    sel = idx[lo : lo + step]
-                    a2 = aug_query(q[sel] - cache.centre, cache.scale) @ cache.x_aug.T
-                    ku, _ = matern_unit(a2, nu)
-                    v[sel] = self._solve_var(ku, cache)
+            n_train = cache.x.shape[0]
+            step = self._chunk(n_train)
+            # "screen"/"fast": the chunks' unit kernels are kept for a block of about
+            # solve_elems / N queries, whose rows are then split by the screen and solved once
+            # each, in float64 or float32, with enough right-hand sides per solve to be efficient
+            blocked = var in ("screen", "fast")
+            block = max(1, self.cfg.solve_elems // (n_train * step)) * step if blocked else step
+            kub = self._workspace(min(block, m_total) * n_train).view(-1, n_train) if blocked else None
+            for b0 in range(0, m_total, block):
+                b1 = min(b0 + block, m_total)
+                for lo in range(b0, b1, step):
+                    hi = min(lo + step, b1)
+                    qc = q[lo:hi] - cache.centre  # (m, 3), centred
+                    aq = aug_query(qc, cache.scale)
+                    if blocked:
+                        a2 = torch.mm(aq, cache.x_aug.T, out=kub[lo - b0 : hi - b0])  # (m, N): a^2
+                    else:
+                        a2 = aq @ cache.x_aug.T
+                    ku, h = matern_unit(a2, nu, grad=grad)  # (m, N): k / s2, gradient weights
+                    if blocked and ku.data_ptr() != a2.data_ptr():
+                        a2.copy_(ku)
+                    mean[lo:hi] += ku @ cache.alpha_s
+                    if grad:
+                        gh = h @ cache.grad_op  # (m, 4)
+                        g[lo:hi] = gh[:, :3] - qc * gh[:, 3:]
+                    if var == "all":
+                        v[lo:hi] = self._solve_var(ku, cache)
+                if blocked:
+                    v[b0:b1] = self._block_var(kub[: b1 - b0], mean[b0:b1], var, cache)
         post = Posterior(mean=mean.reshape(lead).to(out_dtype))
         if grad:
             post.grad = g.reshape(*lead, 3).to(out_dtype)
@@ -407,18 +434,44 @@ class GPIS:
             post.var_exact = exact.reshape(lead)
         return post
 
+    def _workspace(self, numel: int) -> torch.Tensor:
+        """A float64 buffer of at least ``numel`` elements, kept between queries (a fresh one
+        each call costs page faults: ~1 ms per 4 MB here)."""
+        if self._work is None or self._work.numel() < numel:
+            self._work = torch.empty(numel, dtype=torch.float64, device=self.device)
+        return self._work[:numel]
+
+    def _block_var(self, kub: torch.Tensor, mean: torch.Tensor, var: VarMode, cache: _Cache) -> torch.Tensor:
+        """Variance (m,) of a block of unit kernels kub (m, N) whose posterior means are mean (m,):
+        exact (float64) for the rows where mu + Z sigma <= 0 is possible; the other rows get the
+        prior variance ("screen") or float32 solves ("fast"). Each row is solved once."""
+        s2 = cache.outputscale
+        exact = mean <= max(-self.z, 0.0) * math.sqrt(s2)  # where mu + Z sigma <= 0 is possible
+        n_exact = int(exact.sum())
+        if n_exact == exact.numel():
+            return self._solve_var(kub, cache)
+        v = torch.full_like(mean, s2)
+        if n_exact:
+            idx = torch.nonzero(exact).squeeze(-1)
+            v[idx] = self._solve_var(kub.index_select(0, idx), cache)
+        if var == "fast":
+            rest = torch.nonzero(~exact).squeeze(-1)
+            v[rest] = self._solve_var(kub.index_select(0, rest), cache, torch.float32)
+        return v
+
     @staticmethod
     def _solve_var(ku: torch.Tensor, cache: _Cache, dtype: torch.dtype = torch.float64) -> torch.Tensor:
-        """Latent variance s2 - s2^2 ||L^-1 k_u||^2 for a chunk of unit kernels ku (m, N) -> (m,),
-        float64 out (k = s2 k_u)."""
-        chol = cache.chol
-        if dtype != torch.float64:
-            if cache.chol32 is None:
-                cache.chol32 = cache.chol.to(dtype)
-            chol = cache.chol32
-        w = torch.linalg.solve_triangular(chol, ku.T.to(dtype), upper=False)  # (N, m)
+        """Latent variance s2 - s2^2 ||L^-1 k_u||^2 for unit kernels ku (m, N) -> (m,), float64
+        out (k = s2 k_u); the solves in ``dtype``."""
         s2 = cache.outputscale
-        return (s2 - (s2 * s2) * w.square_().sum(0).double()).clamp_min(0.0)
+        if dtype == torch.float64:
+            w = torch.linalg.solve_triangular(cache.chol, ku.T, upper=False)  # (N, m)
+            return (s2 - (s2 * s2) * w.square_().sum(0)).clamp_min(0.0)
+        if cache.chol32 is None or cache.chol32.dtype != dtype:
+            cache.chol32 = cache.chol.T.to(dtype).contiguous()
+        # rows on the right, X L^T = k_u: the faster form for low precision (measured)
+        w = torch.linalg.solve_triangular(cache.chol32, ku.to(dtype), upper=True, left=False)  # (m, N)
+        return (s2 - (s2 * s2) * w.square_().sum(1).double()).clamp_min(0.0)
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """Posterior mean (...) at x (..., 3)."""

@@ -1,0 +1,81 @@
+"""The exact Gaussian marginal likelihood with a closed-form gradient, for the per-step refit.
+
+GPyTorch builds the kernel matrix (its ``MaternKernel``/``ScaleKernel``, constraints and
+``GaussianLikelihood`` noise stay the model); this module replaces only the last link, the
+negative log density of ``y ~ N(0, K)`` and its gradient with respect to ``K``.
+
+Why by hand: ``ExactMarginalLogLikelihood`` on the Cholesky path differentiates *through* the
+factorisation (torch's ``cholesky`` backward: two N x N triangular solves, ``tril`` copies and
+a product per Adam step, plus linear_operator bookkeeping). The gradient has a closed form,
+
+    d nll / dK = 0.5 (K^-1 - alpha alpha^T),   alpha = K^-1 y,
+
+which costs one ``cholesky_inverse`` (N^3 / 3 multiply-adds after the factor). At N = 440 one Adam
+step falls from ~15 ms to ~4 ms on one thread (``benchmarks/bench_refit.py``). The value and the
+gradient equal GPyTorch's to rounding (``tests/gpis/test_mll.py``), so the optimiser follows the
+same path; ``GPISConfig.fit_backend="gpytorch"`` keeps the library's own path selectable.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+
+#: jitter tried, in units of the mean diagonal, when K is not numerically positive definite
+#: (GPyTorch's psd_safe_cholesky does the same for float64, from 1e-8)
+_JITTERS = (1e-10, 1e-8, 1e-6)
+
+
+def _safe_cholesky(k: torch.Tensor) -> torch.Tensor:
+    chol, info = torch.linalg.cholesky_ex(k)
+    if int(info) == 0:
+        return chol
+    scale = float(k.diagonal().mean())
+    for jitter in _JITTERS:
+        chol, info = torch.linalg.cholesky_ex(
+            k + (jitter * scale) * torch.eye(k.shape[-1], dtype=k.dtype, device=k.device)
+        )
+        if int(info) == 0:
+            return chol
+    raise RuntimeError("the kernel matrix of the refit is not positive definite even with jitter")
+
+
+class GaussianNLL(torch.autograd.Function):
+    """``-log N(y; 0, K)`` for one (N, N) covariance ``K`` and (N,) target ``y``; differentiable in K."""
+
+    @staticmethod
+    def forward(ctx: Any, k: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        chol = _safe_cholesky(k)
+        alpha = torch.cholesky_solve(y.unsqueeze(-1), chol).squeeze(-1)  # (N,)
+        n = y.shape[-1]
+        nll = 0.5 * (y @ alpha) + chol.diagonal().log().sum() + 0.5 * n * math.log(2.0 * math.pi)
+        ctx.save_for_backward(chol, alpha)
+        return nll
+
+    @staticmethod
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor, None]:
+        chol, alpha = ctx.saved_tensors
+        g = torch.cholesky_inverse(chol)  # K^-1, (N, N)
+        g.sub_(alpha[:, None] * alpha[None, :]).mul_(0.5 * grad_out)
+        return g, None
+
+
+def exact_mll_loss(model: Any, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """The loss GPyTorch's ``-ExactMarginalLogLikelihood(lik, model)(model(x), y)`` returns
+    (for a zero-mean ``ExactGP`` with a homoskedastic ``GaussianLikelihood`` and no priors),
+    with the closed-form gradient.
+
+    Args:
+        model: a GPyTorch ``ExactGP`` with ``covar_module`` and ``likelihood.noise``.
+        x: (N, d) training inputs; y: (N,) targets (the residual).
+
+    Returns:
+        () the negative log marginal likelihood divided by N.
+    """
+    k = model.covar_module(x).to_dense()  # (N, N), differentiable in the kernel hyperparameters
+    n = y.shape[-1]
+    eye = torch.eye(n, dtype=k.dtype, device=k.device)
+    k = k + model.likelihood.noise.reshape(()) * eye
+    return GaussianNLL.apply(k, y) / n

@@ -1,0 +1,68 @@
+"""The closed-form refit loss equals GPyTorch's ExactMarginalLogLikelihood, value and gradient."""
+
+from __future__ import annotations
+
+import gpytorch
+import pytest
+import torch
+
+from online_gpis.gpis.mll import GaussianNLL, exact_mll_loss
+from online_gpis.gpis.model import GPIS, GPISConfig, _HyperGP
+
+
+def _data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, 3, generator=g, dtype=torch.float64) * 0.3
+    y = torch.tanh((x.norm(dim=-1) - 0.2) / 0.05) + 0.01 * torch.randn(n, generator=g, dtype=torch.float64)
+    return x, y
+
+
+def _grads(loss: torch.Tensor, model: torch.nn.Module) -> list[torch.Tensor]:
+    return list(torch.autograd.grad(loss, [p for p in model.parameters()]))
+
+
+@pytest.mark.parametrize("nu", [0.5, 1.5, 2.5])
+def test_loss_and_gradient_equal_gpytorch(nu: float) -> None:
+    x, y = _data(60)
+    cfg = GPISConfig(nu=nu, lengthscale_init=0.07, outputscale_init=0.8, noise_init=2e-3)
+    model = _HyperGP(x, y, cfg).double()
+    model.train()
+    mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
+    with gpytorch.settings.max_cholesky_size(1 << 30):
+        ref = -mll(model(x), y)
+    ours = exact_mll_loss(model, x, y)
+    torch.testing.assert_close(ours, ref, rtol=1e-10, atol=0.0)
+    with gpytorch.settings.max_cholesky_size(1 << 30):
+        g_ref = _grads(-mll(model(x), y), model)
+    g_ours = _grads(exact_mll_loss(model, x, y), model)
+    assert len(g_ref) == 3
+    for a, b in zip(g_ours, g_ref, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-12)
+
+
+def test_gradient_in_k_matches_finite_differences() -> None:
+    g = torch.Generator().manual_seed(1)
+    a = torch.randn(6, 6, generator=g, dtype=torch.float64)
+    k = a @ a.T + 6 * torch.eye(6, dtype=torch.float64)
+    y = torch.randn(6, generator=g, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda m: GaussianNLL.apply(0.5 * (m + m.T), y), (k.requires_grad_(),))
+
+
+def test_refit_paths_agree_step_by_step() -> None:
+    """Both backends give the same hyperparameters after the same Adam steps."""
+    x, y = _data(80, seed=2)
+    fitted = []
+    for backend in ("closed_form", "gpytorch"):
+        gp = GPIS(GPISConfig(fit_steps=5, fit_backend=backend))
+        gp.add(x, y)
+        gp.fit()
+        gp.add(x[:5] + 0.01, y[:5])
+        gp.fit()
+        fitted.append((gp.lengthscale, gp.outputscale, gp.noise, gp.last_loss))
+    torch.testing.assert_close(torch.tensor(fitted[0]), torch.tensor(fitted[1]), rtol=1e-7, atol=0.0)
+    assert fitted[0][0] != GPISConfig().lengthscale_init
+
+
+def test_unknown_backend_is_rejected() -> None:
+    with pytest.raises(ValueError, match="fit_backend"):
+        GPISConfig(fit_backend="cg")  # type: ignore[arg-type]
