@@ -45,7 +45,10 @@ def test_gradient_in_k_matches_finite_differences() -> None:
     a = torch.randn(6, 6, generator=g, dtype=torch.float64)
     k = a @ a.T + 6 * torch.eye(6, dtype=torch.float64)
     y = torch.randn(6, generator=g, dtype=torch.float64)
-    assert torch.autograd.gradcheck(lambda m: GaussianNLL.apply(0.5 * (m + m.T), y), (k.requires_grad_(),))
+    noise = torch.tensor(0.3, dtype=torch.float64)
+    assert torch.autograd.gradcheck(
+        lambda m, s: GaussianNLL.apply(0.5 * (m + m.T), s, y), (k.requires_grad_(), noise.requires_grad_())
+    )
 
 
 def test_refit_paths_agree_step_by_step() -> None:

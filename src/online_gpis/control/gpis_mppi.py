@@ -209,7 +209,8 @@ class GPISMPPIController(Controller):
             self._obstacle_set()
             if cc.use_uncertainty and (self._t - 1) % cc.t_e == 0:
                 comp = self.components(x.unsqueeze(0))[0]  # (n, 3)
-                self._s = int(torch.argmin(self.gpis.posterior(comp).mean))
+                # one component (the peg): s = 0 always, no query needed
+                self._s = int(torch.argmin(self.gpis.posterior(comp).mean)) if comp.shape[0] > 1 else 0
         with torch.no_grad():
             u = self.mppi.command(x)
         terms = {

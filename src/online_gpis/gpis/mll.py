@@ -10,10 +10,11 @@ a product per Adam step, plus linear_operator bookkeeping). The gradient has a c
 
     d nll / dK = 0.5 (K^-1 - alpha alpha^T),   alpha = K^-1 y,
 
-which costs one ``cholesky_inverse`` (N^3 / 3 multiply-adds after the factor). At N = 440 one Adam
-step falls from ~15 ms to ~4 ms on one thread (``benchmarks/bench_refit.py``). The value and the
-gradient equal GPyTorch's to rounding (``tests/gpis/test_mll.py``), so the optimiser follows the
-same path; ``GPISConfig.fit_backend="gpytorch"`` keeps the library's own path selectable.
+which costs one ``cholesky_inverse`` (N^3 / 3 multiply-adds after the factor). A refit of 3 Adam
+steps plus the refactor, one thread: 31 against 47 ms at N = 440, 182 against 364 ms at
+N = 1,000 (``benchmarks/bench_refit.py``). The value and the gradient equal GPyTorch's to
+rounding (``tests/gpis/test_mll.py``), so the optimiser follows the same path;
+``GPISConfig.fit_backend="gpytorch"`` keeps the library's own path selectable.
 """
 
 from __future__ import annotations
@@ -43,11 +44,14 @@ def _safe_cholesky(k: torch.Tensor) -> torch.Tensor:
 
 
 class GaussianNLL(torch.autograd.Function):
-    """``-log N(y; 0, K)`` for one (N, N) covariance ``K`` and (N,) target ``y``; differentiable in K."""
+    """``-log N(y; 0, K + s_n^2 I)`` for one (N, N) kernel matrix ``K``, noise variance ``s_n^2``
+    (a scalar tensor) and (N,) target ``y``; differentiable in K and the noise."""
 
     @staticmethod
-    def forward(ctx: Any, k: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        chol = _safe_cholesky(k)
+    def forward(ctx: Any, k: torch.Tensor, noise: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        kn = k.clone()
+        kn.diagonal().add_(noise)
+        chol = _safe_cholesky(kn)
         alpha = torch.cholesky_solve(y.unsqueeze(-1), chol).squeeze(-1)  # (N,)
         n = y.shape[-1]
         nll = 0.5 * (y @ alpha) + chol.diagonal().log().sum() + 0.5 * n * math.log(2.0 * math.pi)
@@ -55,11 +59,12 @@ class GaussianNLL(torch.autograd.Function):
         return nll
 
     @staticmethod
-    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor, None]:
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, None]:
         chol, alpha = ctx.saved_tensors
+        h = 0.5 * grad_out
         g = torch.cholesky_inverse(chol)  # K^-1, (N, N)
-        g.sub_(alpha[:, None] * alpha[None, :]).mul_(0.5 * grad_out)
-        return g, None
+        g.addr_(alpha, alpha, beta=h, alpha=-h)  # 0.5 (K^-1 - alpha alpha^T), one pass
+        return g, g.diagonal().sum(), None
 
 
 def exact_mll_loss(model: Any, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -75,7 +80,4 @@ def exact_mll_loss(model: Any, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor
         () the negative log marginal likelihood divided by N.
     """
     k = model.covar_module(x).to_dense()  # (N, N), differentiable in the kernel hyperparameters
-    n = y.shape[-1]
-    eye = torch.eye(n, dtype=k.dtype, device=k.device)
-    k = k + model.likelihood.noise.reshape(()) * eye
-    return GaussianNLL.apply(k, y) / n
+    return GaussianNLL.apply(k, model.likelihood.noise.reshape(()), y) / y.shape[-1]
