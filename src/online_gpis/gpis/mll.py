@@ -25,7 +25,7 @@ from typing import Any
 import torch
 
 #: jitter tried, in units of the mean diagonal, when K is not numerically positive definite
-#: (GPyTorch's psd_safe_cholesky does the same for float64, from 1e-8)
+#: (growing jitter, as GPyTorch's psd_safe_cholesky does; the factorisation uses the same steps)
 _JITTERS = (1e-10, 1e-8, 1e-6)
 
 

@@ -83,8 +83,8 @@ class GPISConfig:
     fit_steps: int = 3
     fit_lr: float = 0.05
     #: how the refit's loss is differentiated: "closed_form" (gpis.mll: the same loss as
-    #: GPyTorch's ExactMarginalLogLikelihood with its closed-form gradient, ~4x faster at
-    #: N = 440) or "gpytorch" (autograd through GPyTorch's Cholesky path)
+    #: GPyTorch's ExactMarginalLogLikelihood with its closed-form gradient; 1.5-2x faster at
+    #: N = 440-1,000, benchmarks/bench_refit.py) or "gpytorch" (autograd through its Cholesky)
     fit_backend: Literal["closed_form", "gpytorch"] = "closed_form"
     min_fit_points: int = 3
     #: goal seeds are never removed by the D_max rule
