@@ -69,3 +69,12 @@ def test_refit_paths_agree_step_by_step() -> None:
 def test_unknown_backend_is_rejected() -> None:
     with pytest.raises(ValueError, match="fit_backend"):
         GPISConfig(fit_backend="cg")  # type: ignore[arg-type]
+
+
+def test_singular_kernel_gets_jitter_not_a_crash() -> None:
+    k = torch.ones(5, 5, dtype=torch.float64, requires_grad=True)  # rank 1: duplicated points
+    noise = torch.tensor(0.0, dtype=torch.float64, requires_grad=True)
+    y = torch.linspace(-1.0, 1.0, 5, dtype=torch.float64)
+    nll = GaussianNLL.apply(k, noise, y)
+    nll.backward()
+    assert torch.isfinite(nll) and torch.isfinite(k.grad).all() and torch.isfinite(noise.grad)
