@@ -74,3 +74,17 @@ def test_batched():
     for k in range(7):
         assert torch.isclose(jo[k], obstacle_cost(traj[k : k + 1], o, g)[0])
         assert torch.isclose(jg[k], goal_cost(traj[k : k + 1], goals, idx, 0.5, 1.0)[0])
+
+
+def test_obstacle_cost_is_accurate_in_float32_in_a_large_scene():
+    """The matmul-form distances keep float32 accuracy for pairs much closer than the scene size."""
+    gen = torch.Generator().manual_seed(5)
+    for scale in (0.3, 2.0, 20.0):
+        o = 5.0 + torch.rand(40, 3, generator=gen, dtype=torch.float64) * scale
+        traj = o.mean(0) + (torch.rand(64, 11, 2, 3, generator=gen, dtype=torch.float64) - 0.5) * scale
+        traj[:8, 3, 0] = o[:8] + 2e-3 * scale  # some rollout points a few mm (scaled) from obstacles
+        g = torch.randn(40, 3, generator=gen, dtype=torch.float64)
+        traj, o, g = traj.float(), o.float(), g.float()  # the reference sees the same inputs
+        ref = obstacle_cost(traj.double(), o.double(), g.double(), min_dist=1e-6)
+        got = obstacle_cost(traj, o, g, min_dist=1e-6).double()
+        torch.testing.assert_close(got, ref, rtol=2e-4, atol=0.0)

@@ -40,15 +40,27 @@ def test_loss_and_gradient_equal_gpytorch(nu: float) -> None:
         torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-12)
 
 
-def test_gradient_in_k_matches_finite_differences() -> None:
+@pytest.mark.parametrize("noise_shape", [(), (1,)])
+def test_gradient_matches_finite_differences(noise_shape: tuple[int, ...]) -> None:
+    """In K, the noise (a 0-d or one-element tensor) and y."""
     g = torch.Generator().manual_seed(1)
     a = torch.randn(6, 6, generator=g, dtype=torch.float64)
     k = a @ a.T + 6 * torch.eye(6, dtype=torch.float64)
     y = torch.randn(6, generator=g, dtype=torch.float64)
-    noise = torch.tensor(0.3, dtype=torch.float64)
+    noise = torch.full(noise_shape, 0.3, dtype=torch.float64)
     assert torch.autograd.gradcheck(
-        lambda m, s: GaussianNLL.apply(0.5 * (m + m.T), s, y), (k.requires_grad_(), noise.requires_grad_())
+        lambda m, s, t: GaussianNLL.apply(0.5 * (m + m.T), s, t),
+        (k.requires_grad_(), noise.requires_grad_(), y.requires_grad_()),
     )
+
+
+def test_second_derivatives_are_refused_not_wrong() -> None:
+    x, y = _data(20)
+    k = torch.exp(-torch.cdist(x, x) / 0.1).requires_grad_()
+    noise = torch.tensor(1e-2, dtype=torch.float64, requires_grad=True)
+    (gk,) = torch.autograd.grad(GaussianNLL.apply(k, noise, y), [k], create_graph=True)
+    with pytest.raises(RuntimeError, match="once_differentiable|does not require grad"):
+        torch.autograd.grad(gk.sum(), [noise])
 
 
 def test_refit_paths_agree_step_by_step() -> None:

@@ -352,3 +352,24 @@ def test_chunk_and_block_sizes_do_not_change_the_posterior(nu):
         torch.testing.assert_close(b.var[ex], a.var[ex], rtol=0, atol=1e-12)
         torch.testing.assert_close(b.var[~ex], a.var[~ex], rtol=0, atol=1e-5)
         assert torch.equal(a.upper <= 0, b.upper <= 0)
+
+
+def test_kept_workspace_survives_inference_mode_and_grad_queries():
+    """A first query under torch.inference_mode() or with requires_grad inputs must not poison
+    the workspace kept between queries; outputs carry no graph (grad=True gives the gradient)."""
+    gen = torch.Generator().manual_seed(3)
+    x = torch.rand(120, 3, generator=gen, dtype=torch.float64)
+    g = GPIS(GPISConfig(fit_steps=0))
+    g.add(x, (x.norm(dim=-1) - 0.8).sign())
+    g.set_hyperparameters(0.15, 0.7, 1e-4)
+    q = torch.rand(300, 3, generator=gen, dtype=torch.float64)
+    ref = {var: g.posterior(q, var=var) for var in ("screen", "fast")}
+    g._work = None
+    with torch.inference_mode():
+        g.posterior(q, var="screen")
+    for var in ("screen", "fast"):
+        torch.testing.assert_close(g.posterior(q, var=var).var, ref[var].var, rtol=0, atol=0)
+    qg = q.clone().requires_grad_()
+    post = g.posterior(qg, var="fast", grad=True)
+    assert not post.mean.requires_grad and post.grad.shape == (300, 3)
+    torch.testing.assert_close(post.var, ref["fast"].var, rtol=0, atol=0)

@@ -28,6 +28,10 @@ def goal_cost(
     return (d.sum(-1) - eta * inside.to(d.dtype)).sum(-1)
 
 
+#: relative rounding accepted in eq. 5's matmul-form squared distances (see obstacle_cost)
+_REFINE = 1e-4
+
+
 def obstacle_cost(
     traj: torch.Tensor, obstacles: torch.Tensor, obstacle_grads: torch.Tensor, min_dist: float = 1e-3
 ) -> torch.Tensor:
@@ -49,14 +53,21 @@ def obstacle_cost(
     inward = -obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # (|O|, 3)
     align = (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
     # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
-    # obstacles (the rounding, ~1e-7 |x - c|^2 in float32, is far below the min_dist^2 clamp)
+    # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the pairs closer than
+    # _REFINE / eps times that (the ones that dominate 1 / d^2) are recomputed as |x - o|^2,
+    # which bounds the relative error of every pair by ~eps / _REFINE in any dtype and scene size
     c = obstacles.mean(0)
     x = traj[:, 1:] - c  # (K, T, n, 3)
     o = obstacles - c
-    d2 = torch.addmm(
-        (o * o).sum(-1), x.reshape(-1, 3), o.T, alpha=-2.0
-    ).reshape(*x.shape[:-1], n_obs)  # (K, T, n, |O|)
-    d2.add_((x * x).sum(-1, keepdim=True)).clamp_min_(min_dist**2)
+    x2 = (x * x).sum(-1, keepdim=True)  # (K, T, n, 1)
+    o2 = (o * o).sum(-1)  # (|O|,)
+    d2 = torch.addmm(o2, x.reshape(-1, 3), o.T, alpha=-2.0).reshape(*x.shape[:-1], n_obs)
+    d2.add_(x2)  # (K, T, n, |O|)
+    eps = torch.finfo(d2.dtype).eps
+    near = (d2 < (eps / _REFINE) * (x2.amax() + o2.amax())).nonzero(as_tuple=True)
+    if near[0].numel():
+        d2[near] = (x[near[:-1]] - o[near[-1]]).square().sum(-1)
+    d2.clamp_min_(min_dist**2)
     return (align / d2).sum(dim=(1, 2, 3)) / n_obs
 
 

@@ -23,9 +23,11 @@ import math
 from typing import Any
 
 import torch
+from torch.autograd.function import once_differentiable
 
-#: jitter tried, in units of the mean diagonal, when K is not numerically positive definite
-#: (growing jitter, as GPyTorch's psd_safe_cholesky does; the factorisation uses the same steps)
+#: jitter tried, in units of K's mean diagonal, when K is not numerically positive definite
+#: (growing jitter in the spirit of GPyTorch's psd_safe_cholesky, whose steps are absolute; with
+#: the noise bounded below it is almost never needed, and the backward treats it as a constant)
 _JITTERS = (1e-10, 1e-8, 1e-6)
 
 
@@ -45,7 +47,7 @@ def _safe_cholesky(k: torch.Tensor) -> torch.Tensor:
 
 class GaussianNLL(torch.autograd.Function):
     """``-log N(y; 0, K + s_n^2 I)`` for one (N, N) kernel matrix ``K``, noise variance ``s_n^2``
-    (a scalar tensor) and (N,) target ``y``; differentiable in K and the noise."""
+    (a tensor of one element) and (N,) target ``y``; differentiable (once) in all three."""
 
     @staticmethod
     def forward(ctx: Any, k: torch.Tensor, noise: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -56,15 +58,26 @@ class GaussianNLL(torch.autograd.Function):
         n = y.shape[-1]
         nll = 0.5 * (y @ alpha) + chol.diagonal().log().sum() + 0.5 * n * math.log(2.0 * math.pi)
         ctx.save_for_backward(chol, alpha)
+        ctx.noise_shape = noise.shape
         return nll
 
     @staticmethod
-    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, None]:
+    @once_differentiable  # the closed form is a first derivative only
+    def backward(
+        ctx: Any, grad_out: torch.Tensor
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
         chol, alpha = ctx.saved_tensors
-        h = 0.5 * grad_out
-        g = torch.cholesky_inverse(chol)  # K^-1, (N, N)
-        g.addr_(alpha, alpha, beta=h, alpha=-h)  # 0.5 (K^-1 - alpha alpha^T), one pass
-        return g, g.diagonal().sum(), None
+        need_k, need_noise, need_y = ctx.needs_input_grad
+        g_k = g_noise = g_y = None
+        if need_k or need_noise:
+            h = 0.5 * grad_out
+            g = torch.cholesky_inverse(chol)  # K^-1, (N, N)
+            g.addr_(alpha, alpha, beta=h, alpha=-h)  # 0.5 (K^-1 - alpha alpha^T), one pass
+            g_noise = g.diagonal().sum().reshape(ctx.noise_shape) if need_noise else None
+            g_k = g if need_k else None
+        if need_y:
+            g_y = grad_out * alpha  # d nll / dy = K^-1 y
+        return g_k, g_noise, g_y
 
 
 def exact_mll_loss(model: Any, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

@@ -362,8 +362,12 @@ class GPIS:
     def _chunk(self, n_train: int) -> int:
         return max(64, self.cfg.chunk_elems // max(n_train, 1))
 
+    @torch.no_grad()
     def posterior(self, x: torch.Tensor, var: VarMode = "none", grad: bool = False) -> Posterior:
         """Posterior at queries x (..., 3); outputs keep x's leading shape and float dtype.
+
+        The outputs carry no autograd graph (the kernels are evaluated in place, into a kept
+        workspace): ask for ``grad=True`` for the mean's gradient in closed form.
 
         Args:
             x: (..., 3) query points.
@@ -437,7 +441,11 @@ class GPIS:
     def _workspace(self, numel: int) -> torch.Tensor:
         """A float64 buffer of at least ``numel`` elements, kept between queries (a fresh one
         each call costs page faults: ~1 ms per 4 MB here)."""
-        if self._work is None or self._work.numel() < numel:
+        stale = self._work is not None and (
+            # a buffer made under torch.inference_mode() cannot be written outside it
+            self._work.is_inference() and not torch.is_inference_mode_enabled()
+        )
+        if self._work is None or stale or self._work.numel() < numel:
             self._work = torch.empty(numel, dtype=torch.float64, device=self.device)
         return self._work[:numel]
 
