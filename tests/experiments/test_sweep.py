@@ -288,6 +288,73 @@ def test_sigkill_halfway_loses_nothing(tmp_path: Path, monkeypatch: pytest.Monke
     assert first_keys < {f"seed-{i:03d}" for i in range(n)}
 
 
+HANGING_TRIAL = '''
+import os, time
+from pathlib import Path
+
+def hanging_trial(spec, out_dir):
+    """Records its worker's pid, then runs far longer than the test waits."""
+    pids = Path(out_dir).parents[2] / "pids"
+    pids.mkdir(exist_ok=True)
+    (pids / str(os.getpid())).write_text("")
+    time.sleep(60)
+    return {"success": True, "steps": 1, "wall_s": 60.0}
+'''
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state not in ("Z", "X")  # a zombie has exited
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_killing_the_sweep_stops_its_workers(tmp_path: Path, sig: signal.Signals) -> None:
+    """Only the sweep process is signalled (not its group): no worker may go on running trials."""
+    helper = tmp_path / "helper"
+    helper.mkdir()
+    (helper / "hang_helper.py").write_text(textwrap.dedent(HANGING_TRIAL))
+    out = tmp_path / "out"
+    script = textwrap.dedent(
+        f"""
+        from online_gpis.experiments.sweep import make_trials, run_sweep
+        run_sweep(make_trials(["peg-t"], ["gpis"], 6), {str(out)!r},
+                  trial_fn="hang_helper:hanging_trial", workers=2, progress=False)
+        """
+    )
+    env = dict(os.environ, PYTHONPATH=str(helper), OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list((out / "pids").glob("*"))) < 2:
+            assert proc.poll() is None, "sweep exited early"
+            assert time.monotonic() < deadline, "workers never started"
+            time.sleep(0.05)
+        workers = [int(p.name) for p in (out / "pids").glob("*")]
+        assert all(_alive(pid) for pid in workers)
+        proc.send_signal(sig)
+        proc.wait(timeout=15)
+        deadline = time.monotonic() + 5
+        while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [pid for pid in workers if _alive(pid)], "a worker outlived the sweep"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=30)
+    if sig == signal.SIGTERM:  # a clean exit: the sweep's records are written
+        assert proc.returncode == 128 + signal.SIGTERM
+        runs = json.loads((out / "sweep.json").read_text())["invocations"]
+        assert runs[-1]["finished_at"] is not None and runs[-1]["n_run"] == 0
+    assert not list(out.glob("*/*/seed-*"))  # no trial finished or half-written in place
+    assert len(list((out / "pids").glob("*"))) == 2  # no worker took a further trial
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_ray_executor_same_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -10,6 +10,12 @@ it runs, :func:`online_gpis.experiments.sweep.execute_trial`, writes them).
 
 Each worker process runs torch with one thread (``OMP_NUM_THREADS=1``), so ``workers``
 processes use about ``workers`` cores.
+
+Local workers never outlive the sweep: each one exits within a second of its parent's death
+(even by SIGKILL, which no handler sees), and leaving the ``with`` block on an exception
+(Ctrl-C, SIGTERM) terminates them at once instead of waiting for their running trials. An
+orphaned worker would otherwise keep running trials and writing folders while a resumed sweep,
+no longer locked out, runs the same trials.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import os
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Literal
 
@@ -26,8 +34,24 @@ EXECUTORS: tuple[str, ...] = ("local", "ray")
 _THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
-def init_worker() -> None:
-    """Initialise a worker process: one BLAS/OpenMP thread and one torch thread."""
+#: exit status of a local worker that found its parent gone
+ORPHAN_EXIT = 75
+
+
+def _exit_with_parent(parent_pid: int, period_s: float) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(period_s)
+    os._exit(ORPHAN_EXIT)  # the running trial's .tmp- folder is removed by the next sweep
+
+
+def init_worker(parent_pid: int | None = None, period_s: float = 0.25) -> None:
+    """Initialise a worker process: one BLAS/OpenMP thread and one torch thread; with
+    ``parent_pid``, a daemon thread that ends the process once that parent is gone."""
+    if parent_pid is not None:
+        threading.Thread(
+            target=_exit_with_parent, args=(parent_pid, period_s), daemon=True,
+            name="online-gpis-parent-watch",
+        ).start()
     for var in _THREAD_ENV:
         os.environ[var] = "1"
     try:
@@ -56,6 +80,10 @@ class Executor:
     def close(self) -> None:
         """Release workers and connections."""
 
+    def abort(self) -> None:
+        """Stop now, dropping running items (called when the ``with`` block raises)."""
+        self.close()
+
     def info(self) -> dict[str, Any]:
         """Plain description for ``sweep.json``."""
         return {"name": self.name, "workers": self.workers}
@@ -63,8 +91,11 @@ class Executor:
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 class InProcessExecutor(Executor):
@@ -101,7 +132,10 @@ class LocalExecutor(Executor):
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
         self._pool = cf.ProcessPoolExecutor(
-            max_workers=workers, mp_context=mp.get_context("spawn"), initializer=init_worker
+            max_workers=workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=init_worker,
+            initargs=(os.getpid(),),
         )
 
     def imap_unordered(
@@ -116,6 +150,16 @@ class LocalExecutor(Executor):
                 fut.cancel()
 
     def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self) -> None:
+        terminate = getattr(self._pool, "terminate_workers", None)  # Python >= 3.14
+        if terminate is not None:
+            terminate()
+        else:
+            procs = getattr(self._pool, "_processes", None) or {}
+            for proc in list(procs.values()):
+                proc.terminate()
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 

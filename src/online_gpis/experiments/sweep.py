@@ -35,9 +35,11 @@ import math
 import os
 import platform
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import traceback
 import uuid
@@ -309,6 +311,28 @@ def remove_stale_tmp(out: Path) -> list[Path]:
 
 
 @contextlib.contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """SIGTERM (``kill``, a job scheduler's time limit) ends the sweep as Ctrl-C does: workers
+    stopped at once, ``sweep.json`` and ``trials.csv`` written. Installed only in the main
+    thread and only over the default handler, and restored afterwards."""
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    ):
+        yield
+        return
+
+    def _raise(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+@contextlib.contextmanager
 def _sweep_lock(out: Path) -> Iterator[None]:
     """Exclusive lock on ``out`` so two sweeps never share (and clean) one folder.
 
@@ -433,7 +457,7 @@ def run_sweep(
         resolve_trial_fn(trial_fn)  # fail fast on a bad name, before any worker starts
     _check_trials(trials, out)
 
-    with _sweep_lock(out):
+    with _sweep_lock(out), _sigterm_as_exit():
         remove_stale_tmp(out)
         results: dict[str, dict[str, Any]] = {}
         todo: list[TrialSpec] = []
