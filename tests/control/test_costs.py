@@ -49,6 +49,9 @@ def test_obstacle_cost_align_and_inverse_square():
     assert math.isclose(float(two), 4.0, rel_tol=1e-9)
     empty = torch.zeros(0, 3, dtype=torch.float64)
     assert float(obstacle_cost(toward, empty, empty)) == 0.0
+    for shape in [(0, 2, 1, 3), (3, 1, 1, 3), (3, 2, 0, 3)]:  # no rollouts / steps / components
+        assert torch.equal(obstacle_cost(torch.zeros(shape, dtype=torch.float64), o, grad),
+                           torch.zeros(shape[0], dtype=torch.float64))
 
 
 def test_collision_cost_counts_steps_and_components():

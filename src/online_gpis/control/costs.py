@@ -46,16 +46,17 @@ def obstacle_cost(
     """
     k = traj.shape[0]
     n_obs = obstacles.shape[0]
-    if n_obs == 0:
-        return traj.new_zeros(k)
     step = traj[:, 1:] - traj[:, :-1]  # (K, T, n, 3)
+    if n_obs == 0 or step.numel() == 0:  # no obstacles, no rollouts, no steps or no components
+        return traj.new_zeros(k)
     step_dir = step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     inward = -obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # (|O|, 3)
     align = (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
     # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
-    # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the pairs closer than
-    # _REFINE / eps times that (the ones that dominate 1 / d^2) are recomputed as |x - o|^2,
-    # which bounds the relative error of every pair by ~eps / _REFINE in any dtype and scene size
+    # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the rollout points with a pair
+    # closer than _REFINE / eps times that (the pairs that dominate 1 / d^2) get their rows
+    # recomputed as |x - o|^2: every pair's relative error stays below ~eps / _REFINE in any
+    # dtype and scene size
     c = obstacles.mean(0)
     x = traj[:, 1:] - c  # (K, T, n, 3)
     o = obstacles - c
@@ -63,10 +64,10 @@ def obstacle_cost(
     o2 = (o * o).sum(-1)  # (|O|,)
     d2 = torch.addmm(o2, x.reshape(-1, 3), o.T, alpha=-2.0).reshape(*x.shape[:-1], n_obs)
     d2.add_(x2)  # (K, T, n, |O|)
-    eps = torch.finfo(d2.dtype).eps
-    near = (d2 < (eps / _REFINE) * (x2.amax() + o2.amax())).nonzero(as_tuple=True)
+    tol = (torch.finfo(d2.dtype).eps / _REFINE) * (x2.amax() + o2.amax())
+    near = (d2.amin(-1) < tol).nonzero(as_tuple=True)  # rollout points (K, T, n) near an obstacle
     if near[0].numel():
-        d2[near] = (x[near[:-1]] - o[near[-1]]).square().sum(-1)
+        d2[near] = (x[near].unsqueeze(-2) - o).square().sum(-1)  # (m, |O|)
     d2.clamp_min_(min_dist**2)
     return (align / d2).sum(dim=(1, 2, 3)) / n_obs
 
