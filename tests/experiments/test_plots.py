@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from online_gpis.experiments.plots import plot_comparison
@@ -36,3 +37,14 @@ def test_plot_accepts_aggregated_table(tmp_path: Path) -> None:
     assert path.stat().st_size > 1000
     with pytest.raises(ValueError):
         plot_comparison([], tmp_path / "empty.png")
+
+
+def test_step_error_bars_never_reach_below_zero():
+    from online_gpis.experiments.plots import _steps_series
+
+    entries = [{"m": 60.0, "ci": 150.0}, {"m": 200.0, "ci": 30.0}, {"m": None, "ci": None}]
+    mid, err = _steps_series(entries, "m", "ci")
+    assert err.shape == (2, 3)
+    np.testing.assert_allclose(err[:, 0], [60.0, 150.0])  # lower side clipped at 0 steps
+    np.testing.assert_allclose(err[:, 1], [30.0, 30.0])
+    assert np.isnan(mid[2]) and (err[:, 2] == 0).all()

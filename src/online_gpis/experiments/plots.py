@@ -47,10 +47,12 @@ def _success_series(
 def _steps_series(
     entries: Sequence[dict[str, Any]], mean: str, ci: str
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Mean steps ``(n_methods,)`` (NaN where missing) and half-widths ``(n_methods,)``."""
+    """Mean steps ``(n_methods,)`` (NaN where missing) and error bars ``(2, n_methods)``: the
+    t-interval's half-width, its lower side clipped at zero steps (a wide interval from two or
+    three successes would otherwise reach below zero)."""
     mid = np.array([np.nan if r[mean] is None else r[mean] for r in entries], dtype=float)
     half = np.array([0.0 if r[ci] is None else r[ci] for r in entries], dtype=float)
-    return mid, half
+    return mid, np.stack([np.minimum(half, np.nan_to_num(mid)), half])
 
 
 def plot_comparison(
@@ -98,8 +100,8 @@ def plot_comparison(
             rate, lo, hi, steps_mean, steps_ci = keys
             mid, err = _success_series(entries, rate, lo, hi)
             ax_s.bar(x + offset, mid, width, yerr=err, capsize=3, **style)
-            mid, half = _steps_series(entries, steps_mean, steps_ci)
-            ax_t.bar(x + offset, mid, width, yerr=half, capsize=3, **style)
+            mid, err = _steps_series(entries, steps_mean, steps_ci)
+            ax_t.bar(x + offset, mid, width, yerr=err, capsize=3, **style)
         ax_s.set_ylim(0.0, 1.05)
         ax_s.set_title(TASK_NAMES.get(task, task))
         names = [METHOD_NAMES.get(m, m) for m in methods]
@@ -107,7 +109,7 @@ def plot_comparison(
             ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
         if j == 0:
             ax_s.set_ylabel(f"success rate ({confidence * 100:g}% Wilson)")
-            ax_t.set_ylabel(f"control steps | success ({confidence * 100:g}% CI)")
+            ax_t.set_ylabel(f"control steps | success ({confidence * 100:g}% CI, >= 0)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=9)
     path.parent.mkdir(parents=True, exist_ok=True)
