@@ -288,6 +288,29 @@ def test_sigkill_halfway_loses_nothing(tmp_path: Path, monkeypatch: pytest.Monke
     assert first_keys < {f"seed-{i:03d}" for i in range(n)}
 
 
+def _handler_trial(spec: TrialSpec, out_dir: Path) -> dict:
+    signal.signal(signal.SIGTERM, _user_handler)
+    return _write_trial(spec, out_dir)
+
+
+def _user_handler(signum: int, frame: object) -> None:  # pragma: no cover - never signalled
+    pass
+
+
+def test_sweep_restores_sigterm_but_keeps_a_handler_set_meanwhile(tmp_path: Path) -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        run_sweep(make_trials(["peg-t"], ["gpis"], 1), tmp_path / "a", trial_fn=counting_trial,
+                  progress=False)
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        run_sweep(make_trials(["peg-t"], ["gpis"], 1), tmp_path / "b", trial_fn=_handler_trial,
+                  progress=False)
+        assert signal.getsignal(signal.SIGTERM) is _user_handler
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 HANGING_TRIAL = '''
 import os, time
 from pathlib import Path

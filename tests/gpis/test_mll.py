@@ -40,7 +40,7 @@ def test_loss_and_gradient_equal_gpytorch(nu: float) -> None:
         torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-12)
 
 
-@pytest.mark.parametrize("noise_shape", [(), (1,)])
+@pytest.mark.parametrize("noise_shape", [(), (1,), (1, 1)])
 def test_gradient_matches_finite_differences(noise_shape: tuple[int, ...]) -> None:
     """In K, the noise (a 0-d or one-element tensor) and y."""
     g = torch.Generator().manual_seed(1)

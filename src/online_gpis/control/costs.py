@@ -54,9 +54,9 @@ def obstacle_cost(
     align = (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
     # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
     # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the rollout points with a pair
-    # closer than _REFINE / eps times that (the pairs that dominate 1 / d^2) get their rows
-    # recomputed as |x - o|^2: every pair's relative error stays below ~eps / _REFINE in any
-    # dtype and scene size
+    # closer than eps / _REFINE times that (the pairs that dominate 1 / d^2) get their rows
+    # recomputed as |x - o|^2: every pair's relative error stays below ~_REFINE in any dtype
+    # and scene size
     c = obstacles.mean(0)
     x = traj[:, 1:] - c  # (K, T, n, 3)
     o = obstacles - c

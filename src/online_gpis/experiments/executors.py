@@ -36,6 +36,8 @@ _THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 #: exit status of a local worker that found its parent gone
 ORPHAN_EXIT = 75
+#: seconds an aborted worker gets to exit after SIGTERM, then after SIGKILL
+_ABORT_GRACE_S = 2.0
 
 
 def _exit_with_parent(parent_pid: int, period_s: float) -> None:
@@ -153,14 +155,40 @@ class LocalExecutor(Executor):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     def abort(self) -> None:
-        terminate = getattr(self._pool, "terminate_workers", None)  # Python >= 3.14
-        if terminate is not None:
-            terminate()
-        else:
-            procs = getattr(self._pool, "_processes", None) or {}
-            for proc in list(procs.values()):
-                proc.terminate()
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        # The pool fails the futures of workers it finds dead; CPython 3.11 does that with
+        # set_exception() also on futures already cancelled, and its manager thread dies
+        # printing an InvalidStateError traceback (3.12 ignores the error): keep that quiet.
+        hook = threading.excepthook
+
+        def quiet(args: threading.ExceptHookArgs) -> None:
+            if not issubclass(args.exc_type, cf.InvalidStateError):
+                hook(args)
+
+        threading.excepthook = quiet
+        try:
+            self._terminate()
+        finally:
+            threading.excepthook = hook
+
+    def _terminate(self) -> None:
+        pool = self._pool
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:  # a trial that ignores SIGTERM gets a short grace, then SIGKILL
+            proc.join(timeout=_ABORT_GRACE_S)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=_ABORT_GRACE_S)
+        # A worker killed while sending a large result (over one pipe write, ~16 KB) leaves a
+        # partial message that the pool's manager thread would wait for forever, since this
+        # process holds the write end too; closing that copy turns the wait into end-of-file,
+        # which the pool handles as a broken worker. (Private attributes of CPython's
+        # ProcessPoolExecutor, looked up defensively.)
+        writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+        if writer is not None:
+            writer.close()
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 class RayExecutor(Executor):

@@ -51,8 +51,10 @@ class GaussianNLL(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, k: torch.Tensor, noise: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        if noise.numel() != 1:
+            raise ValueError(f"noise must hold one value, got shape {tuple(noise.shape)}")
         kn = k.clone()
-        kn.diagonal().add_(noise)
+        kn.diagonal().add_(noise.reshape(()))
         chol = _safe_cholesky(kn)
         alpha = torch.cholesky_solve(y.unsqueeze(-1), chol).squeeze(-1)  # (N,)
         n = y.shape[-1]
