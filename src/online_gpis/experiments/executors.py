@@ -155,9 +155,9 @@ class LocalExecutor(Executor):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     def abort(self) -> None:
-        # The pool fails the futures of workers it finds dead; CPython 3.11 does that with
-        # set_exception() also on futures already cancelled, and its manager thread dies
-        # printing an InvalidStateError traceback (3.12 ignores the error): keep that quiet.
+        # The pool fails the futures of workers it finds dead; CPython 3.11's terminate_broken
+        # calls set_exception() also on futures already cancelled, unguarded, and its manager
+        # thread dies printing an InvalidStateError traceback: keep that one quiet.
         hook = threading.excepthook
 
         def quiet(args: threading.ExceptHookArgs) -> None:
