@@ -19,21 +19,18 @@ from pathlib import Path
 import torch
 
 import online_gpis.control.gpis_mppi as gpis_mppi
-from online_gpis.control.costs import obstacle_cost
+from online_gpis.control.costs import obstacle_alignment, obstacle_cost
 from online_gpis.experiments.run import make_config, run_episode
 
 
-def _align(traj: torch.Tensor, obs: torch.Tensor, grads: torch.Tensor) -> torch.Tensor:
-    step = traj[:, 1:] - traj[:, :-1]
-    step_dir = step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    inward = -grads / grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    return (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
+def _align(traj: torch.Tensor, grads: torch.Tensor) -> torch.Tensor:
+    return obstacle_alignment(traj[:, 1:] - traj[:, :-1], grads)  # (K, T, n, |O|)
 
 
 def broadcast(traj: torch.Tensor, obs: torch.Tensor, grads: torch.Tensor) -> torch.Tensor:
     """The straightforward eq. 5: every pair's difference vector."""
     d2 = (traj[:, 1:, :, None, :] - obs).square().sum(-1).clamp_min(1e-6)
-    return (_align(traj, obs, grads) / d2).sum(dim=(1, 2, 3)) / obs.shape[0]
+    return (_align(traj, grads) / d2).sum(dim=(1, 2, 3)) / obs.shape[0]
 
 
 def matmul_only(traj: torch.Tensor, obs: torch.Tensor, grads: torch.Tensor) -> torch.Tensor:
@@ -42,7 +39,7 @@ def matmul_only(traj: torch.Tensor, obs: torch.Tensor, grads: torch.Tensor) -> t
     x, o = traj[:, 1:] - c, obs - c
     d2 = torch.addmm((o * o).sum(-1), x.reshape(-1, 3), o.T, alpha=-2.0).reshape(*x.shape[:-1], -1)
     d2.add_((x * x).sum(-1, keepdim=True)).clamp_min_(1e-6)
-    return (_align(traj, obs, grads) / d2).sum(dim=(1, 2, 3)) / obs.shape[0]
+    return (_align(traj, grads) / d2).sum(dim=(1, 2, 3)) / obs.shape[0]
 
 
 def main() -> None:

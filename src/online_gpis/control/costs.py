@@ -28,6 +28,20 @@ def goal_cost(
     return (d.sum(-1) - eta * inside.to(d.dtype)).sum(-1)
 
 
+def obstacle_alignment(step: torch.Tensor, obstacle_grads: torch.Tensor) -> torch.Tensor:
+    """Eq. 5's align(): max(cos(step, -grad GPIS(o)), 0) for every step and obstacle point.
+
+    Args:
+        step: (..., 3) rollout steps x_t - x_{t-1}; obstacle_grads: (|O|, 3).
+
+    Returns:
+        (..., |O|).
+    """
+    step_dir = step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    inward = -obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    return (step_dir @ inward.T).clamp_min(0.0)
+
+
 #: relative rounding accepted in eq. 5's matmul-form squared distances (see obstacle_cost)
 _REFINE = 1e-4
 
@@ -49,9 +63,7 @@ def obstacle_cost(
     step = traj[:, 1:] - traj[:, :-1]  # (K, T, n, 3)
     if n_obs == 0 or step.numel() == 0:  # no obstacles, no rollouts, no steps or no components
         return traj.new_zeros(k)
-    step_dir = step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    inward = -obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)  # (|O|, 3)
-    align = (step_dir @ inward.T).clamp_min(0.0)  # (K, T, n, |O|)
+    align = obstacle_alignment(step, obstacle_grads)  # (K, T, n, |O|)
     # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
     # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the rollout points with a pair
     # closer than eps / _REFINE times that (the pairs that dominate 1 / d^2) get their rows
