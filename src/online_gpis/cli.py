@@ -115,7 +115,10 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from online_gpis.experiments.run import METHODS, TASK_IDS
+    from online_gpis.control.methods import METHODS
+    from online_gpis.tasks.base import runnable_tasks
+
+    TASK_IDS = runnable_tasks()  # noqa: N806 - the registry's list, read once
 
     parser = argparse.ArgumentParser(
         prog="online-gpis",
@@ -125,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run one episode and write a run folder with a figure")
     p.add_argument("--task", default="peg-t", choices=TASK_IDS)
-    p.add_argument("--method", default="gpis", choices=METHODS)
+    p.add_argument("--method", default="gpis", choices=list(METHODS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--layout", default=None, help="a layout YAML/JSON file (peg tasks)")
     p.add_argument("--max-steps", type=int, default=None)
@@ -136,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("config", help="print the resolved config of a task and method")
     p.add_argument("--task", default="peg-t", choices=TASK_IDS)
-    p.add_argument("--method", default="gpis", choices=METHODS)
+    p.add_argument("--method", default="gpis", choices=list(METHODS))
     p.add_argument("--seed", type=int, default=0)
     _add_common(p)
     p.set_defaults(func=cmd_config)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -21,12 +22,12 @@ from online_gpis.baselines.tampc import (
     make_tampc,
     rbf_unit,
     select_trap,
-    tampc_config,
     trap_unit_cost,
     window_speeds,
 )
 from online_gpis.config import ConfigError, apply_overrides, to_dict
 from online_gpis.control.mppi import MPPIConfig
+from online_gpis.tasks.base import task_room
 from online_gpis.tasks.point import PointConfig, PointEnv, point_nominal_dynamics
 
 torch.set_num_threads(1)
@@ -36,7 +37,7 @@ IDX = torch.tensor([0, 1])
 
 
 def _point_tampc(samples: int = 100, horizon: int = 10, **over) -> TAMPC:
-    tc = tampc_config("point", **over)
+    tc = replace(task_room("point").default_config("point", "tampc").tampc, **over)
     e = torch.full((3,), tc.default_error_scale)
     return TAMPC(
         point_nominal_dynamics(STEP), torch.tensor([0.0, 0.2, 0.1]), e, 3,
@@ -63,12 +64,15 @@ def test_config_defaults_are_the_specs():
 
 
 def test_task_numbers():
-    assert tampc_config("peg-u").speed_window == 15
-    assert tampc_config("peg-i").trap_weight_decay == 0.95
-    assert tampc_config("peg-t") == TAMPCConfig()
-    assert len(tampc_config("point").goal_q) == 3
+    def tc(task):
+        return task_room(task).default_config(task, "tampc").tampc
+
+    assert tc("peg-u").speed_window == 15
+    assert tc("peg-i").trap_weight_decay == 0.95
+    assert tc("peg-t") == TAMPCConfig()
+    assert len(tc("point").goal_q) == 3
     with pytest.raises(ValueError, match="rope-x"):
-        tampc_config("rope-x")
+        task_room("rope-x")
 
 
 @pytest.mark.parametrize(
@@ -92,7 +96,7 @@ def test_controller_rejects_mismatched_sizes():
     with pytest.raises(ValueError, match="goal_q"):
         TAMPC(point_nominal_dynamics(), torch.zeros(3), torch.ones(3), 3, cfg=TAMPCConfig())
     with pytest.raises(ValueError, match="error_scale"):
-        TAMPC(point_nominal_dynamics(), torch.zeros(3), torch.zeros(3), 3, cfg=tampc_config("point"))
+        TAMPC(point_nominal_dynamics(), torch.zeros(3), torch.zeros(3), 3, cfg=_point_tampc().cfg)
 
 
 # ----------------------------------------------------------------------------- pure pieces
@@ -323,8 +327,13 @@ def test_make_tampc_reads_task_mppi_and_error_scale():
             y[:, :2] += STEP * u
             return y
 
-    cfg = SimpleNamespace(task="peg-u", seed=3, device="cpu", mppi=MPPIConfig(samples=64, horizon=15))
-    binding = SimpleNamespace(dynamics=Model().predict, goals=torch.tensor([[0.0, 0.2, 0.19]]), nx=5)
+    cfg = SimpleNamespace(
+        task="peg-u", seed=3, device="cpu", mppi=MPPIConfig(samples=64, horizon=15),
+        tampc=task_room("peg-u").default_config("peg-u", "tampc").tampc,
+    )
+    binding = SimpleNamespace(
+        dynamics=Model().predict, goals=lambda: torch.tensor([[0.0, 0.2, 0.19]]), nx=5
+    )
     ctrl = make_tampc(cfg, binding)
     assert ctrl.cfg.speed_window == 15 and ctrl.mppi["nominal"].K == 64 and ctrl.mppi["local"].T == 15
     assert torch.allclose(ctrl.goal, torch.tensor([0.0, 0.2, 0.19, 0.0, 0.0]))

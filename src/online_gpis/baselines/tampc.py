@@ -50,10 +50,11 @@ MODES: tuple[str, ...] = ("nominal", "local", "recovery")
 
 @dataclass(frozen=True)
 class TAMPCConfig:
-    """TAMPC parameters; defaults are the peg's (specs/tampc.md). See :func:`tampc_config`.
+    """TAMPC parameters; defaults are the peg's (docs/tampc.md).
 
-    Per-task values (set by :func:`tampc_config`): ``speed_window`` 15 for Peg-U (5 otherwise),
-    ``trap_weight_decay`` 0.95 for Peg-I (0.9 otherwise), ``goal_q`` sized to the state.
+    Per-task values are set by each task's ``default_config`` (the task registry): ``speed_window``
+    15 for Peg-U (5 otherwise), ``trap_weight_decay`` 0.95 for Peg-I (0.9 otherwise), ``goal_q``
+    sized to the state.
     """
 
     # --- mode switching
@@ -140,28 +141,6 @@ class TAMPCConfig:
         check(len(self.goal_q) >= 1 and all(q >= 0 for q in self.goal_q), "goal_q must be >= 0")
         check(self.control_r >= 0, f"control_r must be >= 0, got {self.control_r}")
         check(self.terminal_weight >= 0, f"terminal_weight must be >= 0: {self.terminal_weight}")
-
-
-def tampc_config(task: str, **overrides: Any) -> TAMPCConfig:
-    """TAMPC's per-task parameters (the only place they are tuned).
-
-    Args:
-        task: a task id: ``peg-u`` (speed window 15), ``peg-i`` (trap decay 0.95), ``peg-t``,
-            ``point`` (3-d state: Q = diag(1, 1, 0); E = 2e-4 m since its free-space model is
-            exact, so that a push blocked by ~8 % of a full 0.03 m step registers).
-        overrides: any :class:`TAMPCConfig` field.
-    """
-    kw: dict[str, Any] = {}
-    if task == "peg-u":
-        kw["speed_window"] = 15
-    elif task == "peg-i":
-        kw["trap_weight_decay"] = 0.95
-    elif task == "point":
-        kw.update(goal_q=(1.0, 1.0, 0.0), default_error_scale=2e-4)
-    elif task != "peg-t":
-        raise ValueError(f"no TAMPC parameters for task {task!r}; known: peg-u, peg-i, peg-t, point")
-    kw.update(overrides)
-    return TAMPCConfig(**kw)
 
 
 # ----------------------------------------------------------------------------- pure pieces
@@ -766,7 +745,9 @@ class TAMPC(Controller):
             pred = self.f(state.unsqueeze(0), action.unsqueeze(0))[0]
         return float(((next_state - pred) / self.error_scale).norm()), pred
 
-    def observe(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor) -> None:
+    def observe(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, frame: Any = None
+    ) -> None:
         c = self.cfg
         t0 = time.perf_counter()
         kw = dict(device=self.device, dtype=self.dtype)
@@ -881,18 +862,17 @@ def make_tampc(cfg: Any, binding: Any, tampc_cfg: TAMPCConfig | None = None) -> 
     """TAMPC for a run config and a bound task.
 
     Args:
-        cfg: the run config: ``cfg.mppi`` (K, horizon, lambda, noise, bounds), ``cfg.task``
-            (per-task numbers via :func:`tampc_config`), ``cfg.seed``, ``cfg.device``; a
-            ``cfg.tampc`` field, if present, replaces :func:`tampc_config`.
-        binding: the task binding: ``dynamics`` f, ``goals`` (g, 3), ``nx``.
-        tampc_cfg: explicit parameters (take precedence over both).
+        cfg: the run config: ``cfg.mppi`` (K, horizon, lambda, noise, bounds), ``cfg.tampc``
+            (the task's TAMPC parameters), ``cfg.seed``, ``cfg.device``.
+        binding: the task binding: ``dynamics`` f, ``goals()`` (g, 3), ``nx``.
+        tampc_cfg: explicit parameters (take precedence over ``cfg.tampc``).
 
     The goal state holds ``goals[0]`` in its first 3 entries and zeros elsewhere (Q ignores the
     rest); E comes from :func:`error_scale_of`.
     """
-    tc = tampc_cfg or getattr(cfg, "tampc", None) or tampc_config(cfg.task)
+    tc = tampc_cfg or cfg.tampc
     nx = int(binding.nx)
-    goals = torch.as_tensor(binding.goals, dtype=torch.float64).reshape(-1, 3)
+    goals = torch.as_tensor(binding.goals(), dtype=torch.float64).reshape(-1, 3)
     goal = torch.zeros(nx, dtype=torch.float64)
     goal[: min(3, nx)] = goals[0, : min(3, nx)]
     e = error_scale_of(binding.dynamics, nx, tc.default_error_scale)

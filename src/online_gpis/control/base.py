@@ -6,21 +6,25 @@ The experiment loop drives any controller the same way::
     u = ctrl.command(x0)
     for t in range(budget):
         x_next = env.step(u)
-        ctrl.observe(x, u, x_next)     # learn from the transition (labels, GPIS update, modes)
+        ctrl.observe(x, u, x_next, frame)  # learn from the transition (labels, GPIS update, modes)
         u = ctrl.command(x_next)       # plan from the new state, one MPPI step executed
         x = x_next
 
-States are 1-d tensors of size ``nx`` and controls of size ``nu`` (float, any device the
-controller was built on). ``diagnostics`` holds plain floats about the last call (cost terms,
-timings, mode), which the loop writes to the per-step records.
+``frame`` is the task's camera frame of the new state (``online_gpis.gpis.labels.Frame``), or
+``None`` for a task without a camera. States are 1-d tensors of size ``nx`` and controls of size
+``nu`` (float, any device the controller was built on). ``diagnostics`` holds plain floats about
+the last call (cost terms, timings, mode), which the loop writes to the per-step records.
 """
 
 from __future__ import annotations
 
 import abc
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from online_gpis.gpis.labels import Frame
 
 
 class Controller(abc.ABC):
@@ -38,8 +42,11 @@ class Controller(abc.ABC):
         """Start a new episode from ``state`` (nx,)."""
 
     @abc.abstractmethod
-    def observe(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor) -> None:
-        """Learn from the executed transition ``(state (nx,), action (nu,), next_state (nx,))``."""
+    def observe(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, frame: Frame | None = None
+    ) -> None:
+        """Learn from the executed transition ``(state (nx,), action (nu,), next_state (nx,))``;
+        ``frame`` is the camera frame of ``next_state`` where the task has a camera."""
 
     @abc.abstractmethod
     def command(self, state: torch.Tensor) -> torch.Tensor:

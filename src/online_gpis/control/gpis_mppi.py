@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 
@@ -27,8 +27,9 @@ from online_gpis.config import check
 from online_gpis.control.base import Controller
 from online_gpis.control.costs import collision_cost, exploration_cost, goal_cost, obstacle_cost
 from online_gpis.control.mppi import MPPIConfig, make_mppi
-from online_gpis.gpis.labels import VisualLabeller, clean_labels, dynamics_labels
+from online_gpis.gpis.labels import Frame, VisualLabeller, clean_labels, dynamics_labels
 from online_gpis.gpis.model import GPIS
+from online_gpis.gpis.prior import VoxelGridPrior
 
 
 @dataclass(frozen=True)
@@ -165,7 +166,9 @@ class GPISMPPIController(Controller):
             self.gpis.seed_goals(self.goals.to(torch.float64))
             self.gpis.factorize()
 
-    def observe(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor) -> None:
+    def observe(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, frame: Frame | None = None
+    ) -> None:
         state = self.check_state(state, self.nx)
         next_state = self.check_state(next_state, self.nx, "next_state")
         action = self.check_state(action, self.nu, "action")
@@ -183,7 +186,9 @@ class GPISMPPIController(Controller):
             self.gpis.cfg.min_pred_disp, self.gpis.cfg.label_ratio,
         )
         if self.visual is not None:
-            labels = clean_labels(labels, self.visual(comp[1].double().cpu().numpy()))
+            vis = self.visual(comp[1].double().cpu().numpy(), frame)
+            labels = clean_labels(labels, vis)
+            self.diagnostics.update(n_visible=int(vis.visible.sum()), n_contact=int(vis.contact.sum()))
         pts, lab = labels.points_and_labels()
         t1 = time.perf_counter()
         self.gpis.update(pts, lab)
@@ -224,3 +229,40 @@ class GPISMPPIController(Controller):
             **{f"cost_{k}": v for k, v in terms.items()},
         )
         return u.detach()
+
+
+def make_gpis_mppi(cfg: Any, binding: Any) -> GPISMPPIController:
+    """The controller of the GPIS methods (and plain MPPI) for a run config and a bound task.
+
+    Uses ``cfg.gpis``, ``cfg.mppi``, ``cfg.cost`` and ``cfg.device``; from the binding the nominal
+    dynamics, the component map, the goal components and, where the task has a camera, its
+    depth image D and point cloud P: visual labels (``cfg.gpis.visual_labels``) and, with
+    ``cfg.gpis.prior == "voxel"``, the voxel-grid prior mean built from P.
+    """
+    gcfg = cfg.gpis
+    prior = None
+    if gcfg.prior == "voxel":
+        if binding.scene_cloud is None:
+            raise ValueError(
+                f"gpis.prior=voxel needs the task's point cloud of the scene, and task {cfg.task!r} "
+                "has no camera (use gpis.prior=constant)"
+            )
+        prior = VoxelGridPrior.from_point_cloud(
+            binding.scene_cloud, gcfg.voxel_size, bounds=binding.voxel_bounds,
+            occupied_value=gcfg.voxel_occupied_value, free_value=gcfg.voxel_free_value,
+        )
+    visual = None
+    if binding.camera is not None and gcfg.visual_labels and cfg.cost.use_gpis:
+        visual = VisualLabeller(binding.camera, binding.scene_depth, binding.scene_cloud, gcfg.r_c)
+    return GPISMPPIController(
+        binding.dynamics,
+        binding.components,
+        binding.goals(),
+        binding.goal_idx,
+        GPIS(gcfg, prior=prior, device=cfg.device),
+        nx=binding.nx,
+        mppi_cfg=cfg.mppi,
+        cost_cfg=cfg.cost,
+        visual=visual,
+        device=cfg.device,
+    )

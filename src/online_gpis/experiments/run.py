@@ -15,22 +15,21 @@ import csv
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 
-from online_gpis.baselines.tampc import TAMPCConfig, tampc_config
+from online_gpis.baselines.tampc import TAMPCConfig
 from online_gpis.config import ConfigError, apply_overrides, check, to_dict
 from online_gpis.control.base import Controller
-from online_gpis.control.gpis_mppi import CostConfig, GPISMPPIController
+from online_gpis.control.gpis_mppi import CostConfig
+from online_gpis.control.methods import METHODS
 from online_gpis.control.mppi import MPPIConfig
 from online_gpis.experiments.sweep import git_sha, versions, write_json
-from online_gpis.gpis.model import GPIS, GPISConfig
-
-METHODS = ("gpis", "gpis-no-uncertainty", "mppi", "tampc")
-TASK_IDS = ("peg-u", "peg-i", "peg-t", "point")
-Method = Literal["gpis", "gpis-no-uncertainty", "mppi", "tampc"]
+from online_gpis.gpis.model import GPISConfig
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, runnable_tasks, task_room
+from online_gpis.tracking.base import ESTIMATORS, make_estimator
 
 
 @dataclass(frozen=True)
@@ -38,65 +37,54 @@ class RunConfig:
     """Everything that defines one episode. Build with :func:`default_config`."""
 
     task: str = "peg-t"
-    method: Method = "gpis"
+    method: str = "gpis"
     seed: int = 0
     max_steps: int = 500
-    #: a user's layout file replacing the task's own (peg tasks)
+    #: a user's layout file replacing the task's own (tasks that take layouts: the peg tasks)
     layout: str | None = None
     gpis: GPISConfig = field(default_factory=GPISConfig)
     mppi: MPPIConfig = field(default_factory=MPPIConfig)
     cost: CostConfig = field(default_factory=CostConfig)
     #: the TAMPC baseline's parameters (used by method "tampc")
     tampc: TAMPCConfig = field(default_factory=TAMPCConfig)
+    #: the task's env options (plain values; the task validates them: ``--set env.<key>=...``)
+    env: dict[str, Any] = field(default_factory=dict)
+    #: the state source between env and controller (``online_gpis.tracking.ESTIMATORS``)
+    estimator: str = "true"
     #: torch CPU threads (1 is fastest for these small ops on few cores)
     threads: int = 1
     device: str = "cpu"
     figure: bool = True
+    #: write media/episode.mp4 (tasks that can render; costs a render per step)
+    video: bool = False
 
     def __post_init__(self) -> None:
-        check(self.task in TASK_IDS, f"unknown task {self.task!r}; known: {list(TASK_IDS)}")
+        check(self.task in runnable_tasks(), f"unknown task {self.task!r}; known: {list(runnable_tasks())}")
         check(self.method in METHODS, f"unknown method {self.method!r}; known: {list(METHODS)}")
+        check(
+            self.estimator in ESTIMATORS,
+            f"unknown estimator {self.estimator!r}; known: {list(ESTIMATORS)}",
+        )
         check(self.max_steps >= 1, f"max_steps must be >= 1, got {self.max_steps}")
         check(self.threads >= 1, f"threads must be >= 1, got {self.threads}")
 
 
+def task_ids() -> tuple[str, ...]:
+    """The runnable tasks (from the task registry)."""
+    return runnable_tasks()
+
+
 def default_config(task: str, method: str = "gpis", seed: int = 0) -> RunConfig:
-    """Table II's parameters for ``task`` and ``method`` (the per-task tuning lives here only)."""
-    if task not in TASK_IDS:
-        raise ConfigError(f"unknown task {task!r}; known: {list(TASK_IDS)}")
+    """The task's Table II column (its room's ``default_config``) with the method's switches."""
+    if task not in runnable_tasks():
+        raise ConfigError(f"unknown task {task!r}; known: {list(runnable_tasks())}")
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; known: {list(METHODS)}")
-    horizon = {"peg-t": 10, "peg-u": 15, "peg-i": 20, "point": 10}[task]
-    delta = {"peg-u": 0.25}.get(task, 1.0)
-    zeta = {"peg-u": 0.9}.get(task, 0.85)
-    gpis = GPISConfig(nu=1.5, gamma=1.0, delta=delta, d_max=3000, zeta=zeta)
-    if task.startswith("peg"):
-        # Kernel bounds for the peg (labels in [-1, 1], 3 cm steps, 3 cm thick walls); the paper
-        # gives none. Measured (docs/results.md): with a lengthscale floor below ~2 cm the learned
-        # walls are isolated blobs that rollouts slip between (Peg-I fails), and an output scale
-        # above ~0.5 lets the exploration term (which scales with it) drive outward spirals.
-        gpis = replace(
-            gpis,
-            lengthscale_init=0.06,
-            lengthscale_bounds=(0.04, 0.5),
-            outputscale_init=0.3,
-            outputscale_bounds=(0.05, 0.5),
-            noise_bounds=(1e-6, 0.01),
-        )
-    cost = CostConfig(
-        alpha=0.003,
-        beta=0.6,
-        eta=1.0,
-        c=1000.0,
-        r_g=0.02,
-        use_uncertainty=method == "gpis",
-        use_gpis=method in ("gpis", "gpis-no-uncertainty"),
-    )
-    mppi = MPPIConfig(samples=500, horizon=horizon, lambda_=0.01, noise_sigma=(0.2, 0.2))
-    max_steps = 200 if task == "point" else 500
+    d = task_room(task).default_config(task, method)
+    cost = replace(d.cost, **METHODS[method].cost_switches)
     return RunConfig(
-        task=task, method=method, seed=seed, max_steps=max_steps, gpis=gpis, mppi=mppi, cost=cost,
-        tampc=tampc_config(task),
+        task=task, method=method, seed=seed, max_steps=d.max_steps, gpis=d.gpis, mppi=d.mppi,
+        cost=cost, tampc=d.tampc, env=dict(d.env), estimator=d.estimator,
     )
 
 
@@ -110,82 +98,43 @@ def make_config(
     cfg = default_config(task, method, seed)
     if overrides:
         cfg = apply_overrides(cfg, list(overrides))
+    if cfg.layout is not None and not task_room(task).default_config(task, method).layouts:
+        raise ConfigError(f"task {task!r} takes no layout files (got layout={cfg.layout!r})")
     return cfg
 
 
-# ----------------------------------------------------------------------------- task bindings
-
-
-@dataclass
-class TaskBinding:
-    """What a controller needs from a task: f, the component map, goals."""
-
-    env: Any
-    dynamics: Any
-    components: Any
-    goals: torch.Tensor  # (g, 3)
-    goal_idx: torch.Tensor  # (g,)
-    nx: int
-    walls_xy: list[np.ndarray]  # polygons (4, 2) for figures
-
-
-def _position_components(x: torch.Tensor) -> torch.Tensor:
-    """(..., nx) -> (..., 1, 3): the R^3 position is the only component (peg, point)."""
-    return x[..., :3].unsqueeze(-2)
-
-
 def bind_task(cfg: RunConfig) -> TaskBinding:
-    """Make the env of ``cfg.task`` and its controller-facing pieces."""
-    dtype = cfg.mppi.torch_dtype
-    if cfg.task == "point":
-        from online_gpis.tasks.point import PointConfig, PointEnv, point_nominal_dynamics
-
-        env = PointEnv(PointConfig(max_steps=cfg.max_steps))
-        walls = [
-            np.array([[w[0], w[2]], [w[1], w[2]], [w[1], w[3]], [w[0], w[3]]])
-            for w in env.cfg.walls
-        ]
-        return TaskBinding(
-            env, point_nominal_dynamics(env.cfg.step_m), _position_components,
-            torch.zeros(1, 3), torch.tensor([0]), 3, walls,
-        )
-    from online_gpis.dynamics.peg import load_peg_dynamics
-    from online_gpis.tasks.base import make_task
-
-    env = make_task(cfg.task, layout=cfg.layout, max_steps=cfg.max_steps)
-    model = load_peg_dynamics().to(device=cfg.device, dtype=dtype).eval()
-    walls = [b.corners_xy() for b in env.layout.boxes]
-    return TaskBinding(
-        env, model.predict, _position_components, torch.zeros(1, 3), torch.tensor([0]), 5, walls
-    )
+    """Make the env of ``cfg.task`` and its controller-facing pieces (the task's room)."""
+    return task_room(cfg.task).bind(cfg)
 
 
 def make_controller(cfg: RunConfig, binding: TaskBinding) -> Controller:
-    """The controller of ``cfg.method`` for a bound task (goals set from the env after reset)."""
-    if cfg.method == "tampc":
-        from online_gpis.baselines.tampc import make_tampc
-
-        return make_tampc(cfg, binding)
-    return GPISMPPIController(
-        binding.dynamics,
-        binding.components,
-        binding.goals,
-        binding.goal_idx,
-        GPIS(cfg.gpis, device=cfg.device),
-        nx=binding.nx,
-        mppi_cfg=cfg.mppi,
-        cost_cfg=cfg.cost,
-        device=cfg.device,
-    )
+    """The controller of ``cfg.method`` for a bound task (after the env's reset: goals known)."""
+    return METHODS[cfg.method].make(cfg, binding)
 
 
 # ----------------------------------------------------------------------------- the loop
 
 
+def _scalars(info: dict[str, Any], skip: tuple[str, ...]) -> dict[str, Any]:
+    """The env info's plain scalars (bools as 0/1), for the per-step records."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        if k in skip or not np.isscalar(v) or isinstance(v, str):
+            continue
+        out[f"info_{k}"] = int(v) if isinstance(v, bool | np.bool_) else v
+    return out
+
+
 def run_episode(
     cfg: RunConfig, out_dir: str | Path | None = None, progress: bool = True
 ) -> dict[str, Any]:
-    """Run one episode; write the run folder if ``out_dir`` is given. Returns the summary."""
+    """Run one episode; write the run folder if ``out_dir`` is given. Returns the summary.
+
+    Per step: the env steps, the task renders its camera frame (tasks with a camera), the state
+    estimator turns (true state, frame, info) into the controller's estimate, the controller
+    learns from the transition of estimates (``observe``) and plans the next control.
+    """
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)  # noqa: NPY002 - seeds any legacy global-RNG user (e.g. libraries)
@@ -200,17 +149,40 @@ def run_episode(
     t_start = time.perf_counter()
     binding = bind_task(cfg)
     env = binding.env
+    try:
+        return _run_bound(cfg, binding, out, progress, t_start)
+    finally:
+        close = getattr(env, "close", None)
+        if close is not None:
+            close()
+
+
+def _frame(binding: TaskBinding) -> Any:
+    return binding.render(binding.env) if binding.render is not None else None
+
+
+def _run_bound(
+    cfg: RunConfig, binding: TaskBinding, out: Path | None, progress: bool, t_start: float
+) -> dict[str, Any]:
+    env = binding.env
     obs, info = env.reset(seed=cfg.seed)
-    binding.goals = torch.as_tensor(env.goal, dtype=torch.float64).reshape(1, 3)
+    goals = binding.goals()
+    estimator = make_estimator(cfg.estimator, cfg, binding)
+    frame = _frame(binding)
+    est = estimator.reset(obs, frame, info)
     ctrl = make_controller(cfg, binding)
     dtype = cfg.mppi.torch_dtype
-    x = torch.as_tensor(obs, dtype=dtype)
+    x = torch.as_tensor(est, dtype=dtype)
     ctrl.reset(x)
     t0 = time.perf_counter()
     u = ctrl.command(x)
     first_plan_s = time.perf_counter() - t0
     rows: list[dict[str, Any]] = []
     traj = [np.asarray(obs, dtype=np.float64)]
+    ests = [np.asarray(est, dtype=np.float64)]
+    video = [] if cfg.video and out is not None and binding.snapshot is not None else None
+    if video is not None:
+        video.append(binding.snapshot(env))
     success = bool(info.get("success", False))
     steps = 0
     ctrl_times: list[float] = []
@@ -225,9 +197,15 @@ def run_episode(
             obs, _, terminated, truncated, info = env.step(u.cpu().numpy().astype(np.float64))
             t_env = time.perf_counter() - t_env
             steps += 1
-            x_next = torch.as_tensor(obs, dtype=dtype)
+            t_r = time.perf_counter()
+            frame = _frame(binding)
+            t_r = time.perf_counter() - t_r
+            t_e = time.perf_counter()
+            est = estimator.update(obs, frame, info)
+            t_e = time.perf_counter() - t_e
+            x_next = torch.as_tensor(est, dtype=dtype)
             t_c = time.perf_counter()
-            ctrl.observe(x, u, x_next)
+            ctrl.observe(x, u, x_next, frame)
             success = bool(info.get("success", terminated))
             u_next = ctrl.command(x_next) if not success else torch.zeros_like(u)
             t_c = time.perf_counter() - t_c
@@ -242,8 +220,15 @@ def run_episode(
                 controller_s=t_c,
             )
             row.update({k: v for k, v in ctrl.diagnostics.items() if np.isscalar(v)})
+            row.update({f"xe{i}": float(v) for i, v in enumerate(est)})
+            row.update(render_s=t_r, estimator_s=t_e)
+            row.update({f"est_{k}": v for k, v in estimator.diagnostics.items() if np.isscalar(v)})
+            row.update(_scalars(info, ("success", "in_contact", "distance")))
             rows.append(row)
             traj.append(np.asarray(obs, dtype=np.float64))
+            ests.append(np.asarray(est, dtype=np.float64))
+            if video is not None:
+                video.append(binding.snapshot(env))
             x, u = x_next, u_next
             if bar is not None:
                 bar.update(1)
@@ -268,9 +253,11 @@ def run_episode(
         "env_mean_s": float(np.mean([r["env_s"] for r in rows])) if rows else 0.0,
         "contacts": int(sum(r["in_contact"] for r in rows)),
         "final_distance": float(rows[-1]["distance"]) if rows else float("nan"),
+        "estimator": cfg.estimator,
     }
     gpis = getattr(ctrl, "gpis", None)
-    if gpis is not None and len(gpis) > 0:
+    has_gpis = gpis is not None and len(gpis) > 0
+    if has_gpis:
         summary.update(gpis_size=len(gpis), lengthscale=gpis.lengthscale,
                        outputscale=gpis.outputscale, noise=gpis.noise)
     if out is not None:
@@ -280,23 +267,21 @@ def run_episode(
                 w = csv.DictWriter(f, fieldnames=keys)
                 w.writeheader()
                 w.writerows(rows)
-        if gpis is not None and len(gpis) > 0:
+        if has_gpis:
             gpis.save_npz(str(out / "gpis.npz"))
-        if cfg.figure:
-            from online_gpis.experiments.figures import plot_episode
+        if video is not None and len(video) > 1:
+            from online_gpis.experiments.media import write_video
 
-            plot_episode(
-                out / "figure.png", np.stack(traj), binding.walls_xy,
-                goal=binding.goals[0].numpy(), gpis=gpis if gpis is not None and len(gpis) else None,
-                title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}: "
-                f"{'success' if success else 'failure'} in {steps} steps",
-                use_uncertainty=cfg.cost.use_uncertainty,
+            summary["video"] = str(write_video(out / "media" / "episode.mp4", video).relative_to(out))
+        if cfg.figure:
+            record = EpisodeRecord(
+                cfg, binding, np.stack(traj), np.stack(ests), goals.numpy(),
+                gpis if has_gpis else None, success, steps,
             )
-            summary["figure"] = "figure.png"
+            paths = task_room(cfg.task).plot_episode(out / "figure.png", record)
+            summary["figure"] = Path(paths[0]).name
+            summary["figures"] = [str(Path(p).relative_to(out)) for p in paths]
         write_json(out / "summary.json", summary)
-    close = getattr(env, "close", None)
-    if close is not None:
-        close()
     return summary
 
 

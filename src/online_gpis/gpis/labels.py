@@ -170,6 +170,48 @@ class Camera:
             v = uvw[:, 1] / z
         return u, v, z
 
+    def unproject(self, u: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Pixel coordinates u (n,), v (n,) (continuous, pixel centres at +0.5) and depths z (n,)
+        -> world points (n, 3); the inverse of :meth:`project`."""
+        u, v, z = (np.asarray(a, dtype=np.float64).reshape(-1) for a in (u, v, z))
+        k = self.intrinsics
+        y = (v - k[1, 2]) / k[1, 1]
+        x = (u - k[0, 2] - k[0, 1] * y) / k[0, 0]
+        pc = np.stack([x * z, y * z, z], -1)  # camera frame
+        r, t = self.extrinsics[:3, :3], self.extrinsics[:3, 3]
+        return (pc - t) @ r  # R^T (pc - t)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame of the current scene (robot and manipulated object included).
+
+    Attributes:
+        depth: (H, W) depth along the optical axis (m); non-finite or <= 0: nothing seen.
+        mask: (H, W) bool, the manipulated object's pixels (segmentation).
+        camera: the camera that took it.
+    """
+
+    depth: np.ndarray
+    mask: np.ndarray
+    camera: Camera
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.depth, dtype=np.float64)
+        m = np.asarray(self.mask, dtype=bool)
+        shape = (self.camera.height, self.camera.width)
+        if d.shape != shape or m.shape != shape:
+            raise ValueError(
+                f"frame depth {d.shape} and mask {m.shape} must match the camera's (H, W) = {shape}"
+            )
+        object.__setattr__(self, "depth", d)
+        object.__setattr__(self, "mask", m)
+
+    def object_points(self) -> np.ndarray:
+        """The object's pixels back-projected to world points (P, 3) (valid depth only)."""
+        v, u = np.nonzero(self.mask & np.isfinite(self.depth) & (self.depth > 0))
+        return self.camera.unproject(u + 0.5, v + 0.5, self.depth[v, u])
+
 
 @dataclass(frozen=True)
 class VisualLabels:
@@ -207,8 +249,17 @@ class VisualLabeller:
         self.tree = cKDTree(cloud)
         self.r_c = float(r_c)
 
-    def __call__(self, points: np.ndarray) -> VisualLabels:
-        """Label component positions (n, 3)."""
+    def __call__(self, points: np.ndarray, frame: Frame | None = None, tol_m: float = 0.02) -> VisualLabels:
+        """Label component positions (n, 3).
+
+        Args:
+            points: (n, 3) component positions (the state estimate).
+            frame: the current frame, if any: a component in front of D counts as visible only if
+                nothing nearer the camera hides it now (the robot, another part of the object):
+                ``z <= frame.depth(u, v) + tol_m``.
+            tol_m: depth tolerance (m) for that test (the object's own surface lies ~1 radius
+                in front of its centre line).
+        """
         p = np.asarray(points, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points must have shape (n, 3), got {p.shape}")
@@ -222,6 +273,11 @@ class VisualLabeller:
             ui = np.floor(u[inside]).astype(np.int64)
             vi = np.floor(v[inside]).astype(np.int64)
             visible[inside] = z[inside] < self.depth[vi, ui]
+            if frame is not None:
+                if frame.depth.shape != self.depth.shape:
+                    raise ValueError(f"frame depth {frame.depth.shape} differs from D {self.depth.shape}")
+                now = np.where(np.isfinite(frame.depth) & (frame.depth > 0), frame.depth, np.inf)
+                visible[inside] &= z[inside] <= now[vi, ui] + tol_m
         dist, _ = self.tree.query(p, k=1)
         contact = dist <= self.r_c
         return VisualLabels(visible=visible, contact=contact)

@@ -63,6 +63,8 @@ class GPISConfig:
     label_ratio: Literal["distance", "projection"] = "distance"
     #: contact radius of the visual labels (m)
     r_c: float = 0.01
+    #: clean the dynamics labels with visual labels where the task has a camera (paper III.A.2)
+    visual_labels: bool = True
     d_max: int = 3000
     #: confidence of the upper bound mu + Z sigma, Z = Phi^-1(zeta)
     zeta: float = 0.85

@@ -9,12 +9,18 @@ slides along it. The nominal model ``x + step_m * u`` ignores the walls, as the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from online_gpis.config import check
+from online_gpis.baselines.tampc import TAMPCConfig
+from online_gpis.config import apply_overrides, check
+from online_gpis.control.gpis_mppi import CostConfig
+from online_gpis.control.mppi import MPPIConfig
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
 
 
 @dataclass(frozen=True)
@@ -95,3 +101,52 @@ def point_nominal_dynamics(step_m: float = 0.03):
         return x + dx
 
     return f
+
+
+# ----------------------------------------------------------------------------- the task's room
+
+
+def make_point_env(max_steps: int = 200, **overrides: Any) -> PointEnv:
+    """Factory of the registry: ``PointEnv`` with :class:`PointConfig` field overrides."""
+    cfg = PointConfig(max_steps=max_steps)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    return PointEnv(cfg)
+
+
+def default_config(task: str, method: str) -> TaskDefaults:
+    """The point task uses the peg's Table II column (horizon 10); TAMPC sees a 3-d state."""
+    from online_gpis.tasks.peg.room import peg_gpis_config
+
+    return TaskDefaults(
+        gpis=peg_gpis_config("peg-t"),
+        mppi=MPPIConfig(samples=500, horizon=10, lambda_=0.01, noise_sigma=(0.2, 0.2)),
+        cost=CostConfig(alpha=0.003, beta=0.6, eta=1.0, c=1000.0, r_g=0.02),
+        # Q = diag(1, 1, 0); E = 2e-4 m since its free-space model is exact, so that a push
+        # blocked by ~8 % of a full 0.03 m step registers
+        tampc=TAMPCConfig(goal_q=(1.0, 1.0, 0.0), default_error_scale=2e-4),
+        max_steps=200,
+    )
+
+
+def bind(cfg: Any) -> TaskBinding:
+    """The point env; its nominal model is exact free-space motion."""
+    env = make_point_env(max_steps=cfg.max_steps, **dict(cfg.env))
+    return TaskBinding(
+        env, point_nominal_dynamics(env.cfg.step_m),
+        lambda x: x[..., :3].unsqueeze(-2), torch.tensor([0]), nx=3, nu=2,
+    )
+
+
+def plot_episode(path: Path, record: EpisodeRecord) -> list[Path]:
+    """Fig. 2 style: walls, trajectory, learned surface."""
+    from online_gpis.viz.planar import plot_planar_episode
+
+    cfg = record.binding.env.cfg
+    walls = [np.array([[w[0], w[2]], [w[1], w[2]], [w[1], w[3]], [w[0], w[3]]]) for w in cfg.walls]
+    return [
+        plot_planar_episode(
+            path, record.states, walls, goal=record.goals[0], gpis=record.gpis, title=record.title,
+            use_uncertainty=record.cfg.cost.use_uncertainty,
+        )
+    ]

@@ -1,0 +1,232 @@
+"""The rope task's room: Table II's rope column, the binding to the MuJoCo env, its figures.
+
+* defaults: MPPI lambda 0.1, K 300, T 25, Sigma 0.001 I_6 (a covariance), nu 0.5, gamma 1.5,
+  delta 1, D_max 3000, zeta 0.75, alpha 0.0008, beta 0.4, eta 0.1, C 10, T_e 5, r_g 0.05,
+  r_c 0.01; the voxel prior from the camera's point cloud P (paper III.A.3) and visual labels;
+* binding: the learned rope MLP (``dynamics/rope.py``), the 25 link centres as the GPIS's
+  components, the centre link (12) as the goal component, the camera with D and P;
+* figures: a Fig. 3-style camera view (the scene at the start, the barrier, the rope centre's
+  path) and a Fig. 4-style picture of the learned GPIS (voxels where mu + Z sigma <= 0, three
+  views, gradient arrows at the obstacle points).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from online_gpis.baselines.tampc import TAMPCConfig
+from online_gpis.config import ConfigError, from_dict, to_dict
+from online_gpis.control.gpis_mppi import CostConfig
+from online_gpis.control.mppi import MPPIConfig
+from online_gpis.gpis.labels import Frame
+from online_gpis.gpis.model import GPISConfig
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
+from online_gpis.tasks.rope.config import RopeConfig
+
+#: methods with a rope implementation so far (TAMPC and the partial-view SDF come with the tracker)
+ROPE_METHODS = ("gpis", "gpis-no-uncertainty", "mppi")
+
+
+def rope_gpis_config() -> GPISConfig:
+    """Table II's rope GPIS column, with the kernel bounds the paper does not give.
+
+    Kernel bounds: links are 4 cm apart and the hook's arm 3 cm thick, so the lengthscale lives
+    between 2 cm and 0.5 m; labels in [-1, 1] about a +1 / -1 voxel prior bound the output scale.
+    """
+    return GPISConfig(
+        nu=0.5, gamma=1.5, delta=1.0, d_max=3000, zeta=0.75, r_c=0.01,
+        prior="voxel", voxel_size=0.02,
+        lengthscale_init=0.06, lengthscale_bounds=(0.02, 0.5),
+        outputscale_init=0.5, outputscale_bounds=(0.05, 2.0),
+        noise_init=1e-3, noise_bounds=(1e-6, 0.05),
+    )
+
+
+def default_config(task: str, method: str) -> TaskDefaults:
+    """Table II, rope column."""
+    if method not in ROPE_METHODS:
+        raise ConfigError(
+            f"method {method!r} has no rope implementation yet; the rope runs {list(ROPE_METHODS)}"
+        )
+    env = RopeConfig()
+    lim = env.step_limit_m
+    return TaskDefaults(
+        gpis=rope_gpis_config(),
+        mppi=MPPIConfig(
+            samples=300, horizon=25, lambda_=0.1, noise_sigma=(0.001,) * 6,
+            u_min=(-lim,) * 6, u_max=(lim,) * 6,
+        ),
+        cost=CostConfig(alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5),
+        tampc=TAMPCConfig(),
+        max_steps=env.max_steps,
+        env={k: v for k, v in to_dict(env).items() if k != "max_steps"},
+        estimator="true",
+    )
+
+
+def rope_config(cfg: Any) -> RopeConfig:
+    """The env config of a run: ``cfg.env`` (validated) with the run's step budget."""
+    return from_dict(RopeConfig, {**dict(cfg.env), "max_steps": cfg.max_steps}, _prefix="env.")
+
+
+def bind(cfg: Any) -> TaskBinding:
+    """The MuJoCo rope env and the shipped rope MLP."""
+    from online_gpis.dynamics.rope import link_components, load_rope_dynamics
+    from online_gpis.tasks.rope.env import RopeEnv
+
+    rc = rope_config(cfg)
+    model = load_rope_dynamics(device=cfg.device, dtype=cfg.mppi.torch_dtype)
+    env = RopeEnv(rc)
+
+    def render(e: RopeEnv) -> Frame:
+        f = e.render_frame()
+        return Frame(depth=f.depth, mask=f.rope_mask, camera=f.camera)
+
+    def snapshot(e: RopeEnv) -> np.ndarray:
+        return np.concatenate([e.render_rgb("fixed", 320, 240), e.render_rgb("side", 320, 240)], 1)
+
+    return TaskBinding(
+        env, model.predict, link_components, torch.tensor([rc.centre_link]), nx=env.nx, nu=env.nu,
+        camera=env.camera, scene_depth=env.scene_depth, scene_cloud=env.scene_cloud, render=render,
+        voxel_bounds=(tuple(rc.cloud_low), tuple(rc.cloud_high)), snapshot=snapshot,
+    )
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _links(states: np.ndarray, n: int) -> np.ndarray:
+    """(T, nx) -> (T, n, 3)."""
+    return np.asarray(states)[:, : 3 * n].reshape(len(states), n, 3)
+
+
+def plot_camera_view(path: Path, record: EpisodeRecord) -> Path:
+    """Fig. 3: the fixed camera's view of the start (robot, rope, hook, barrier, goal), with the
+    rope centre's path (true and estimated) projected into the image."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    env = record.binding.env
+    cfg = env.config
+    env.reset(seed=record.cfg.seed)
+    w, h = 640, 480
+    img = env.render_rgb("fixed", w, h)
+    side = env.render_rgb("side", w, h)
+    cam = env.camera
+    sx, sy = w / cam.width, h / cam.height
+    links = _links(record.states, cfg.n_links)
+    ests = _links(record.estimates, cfg.n_links)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    ax = axes[0]
+    ax.imshow(img)
+    for pts, style, label in ((links[:, cfg.centre_link], "-", "rope centre (true)"),
+                              (ests[:, cfg.centre_link], "--", "rope centre (estimate)")):
+        u, v, z = cam.project(pts)
+        ok = z > 0
+        ax.plot(u[ok] * sx, v[ok] * sy, style, color="#1f77b4" if style == "-" else "#ff7f0e",
+                lw=1.5, label=label)
+    u, v, _ = cam.project(links[-1])
+    ax.plot(u * sx, v * sy, ".", color="#d62728", ms=4, label="rope at the end")
+    u, v, _ = cam.project(np.asarray(cfg.goal)[None])
+    ax.plot(u * sx, v * sy, "x", color="#2ca02c", ms=10, mew=2, label="goal")
+    ax.set_title("a) fixed camera: the barrier hides the hook's top", fontsize=9)
+    ax.legend(loc="lower right", fontsize=7)
+    ax.axis("off")
+    axes[1].imshow(side)
+    axes[1].set_title("b) side view at the start", fontsize=9)
+    axes[1].axis("off")
+    fig.suptitle(record.title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_gpis_voxels(path: Path, record: EpisodeRecord, voxel_m: float = 0.025) -> Path:
+    """Fig. 4: the learned GPIS voxelised (mu + Z sigma <= 0, or mu <= 0 for the ablation) from
+    three views, the true hook outlined, gradient arrows at the obstacle points O. The floor
+    (z < 5 cm) is not drawn, as in the paper."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gpis = record.gpis
+    cfg = record.binding.env.config
+    use_unc = record.cfg.cost.use_uncertainty
+    lo = np.array([0.35, -0.55, 0.05])
+    hi = np.array([1.0, 0.55, 1.25])
+    axes_pts = [np.arange(lo[i], hi[i], voxel_m) + voxel_m / 2 for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes_pts, indexing="ij"), -1).reshape(-1, 3)
+    post = gpis.posterior(torch.as_tensor(grid), var="screen" if use_unc else "none")
+    field = (post.upper if use_unc else post.mean).numpy()
+    occ = grid[field <= 0]
+    o, og = gpis.obstacle_set(use_uncertainty=use_unc)
+    o, og = o.numpy(), og.numpy()
+    o_sel = o[:, 2] >= lo[2] if len(o) else np.zeros(0, bool)
+    o, og = o[o_sel], og[o_sel]
+    gdir = og / np.maximum(np.linalg.norm(og, axis=1, keepdims=True), 1e-12)
+    boxes = [(np.array(p), np.array(hh)) for p, hh in
+             ((cfg.pole_pos, cfg.pole_half), (cfg.arm_pos, cfg.arm_half), (cfg.tip_pos, cfg.tip_half))]
+    fig = plt.figure(figsize=(14, 4.8))
+    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
+    if len(occ):
+        ax3.scatter(occ[:, 0], occ[:, 1], occ[:, 2], c=occ[:, 2], cmap="viridis", marker="s", s=6,
+                    alpha=0.6)
+    if len(o):
+        ax3.quiver(o[:, 0], o[:, 1], o[:, 2], gdir[:, 0], gdir[:, 1], gdir[:, 2], length=0.05,
+                   color="#e84393", linewidth=0.6)
+    ax3.set_xlim(lo[0], hi[0])
+    ax3.set_ylim(lo[1], hi[1])
+    ax3.set_zlim(lo[2], hi[2])
+    ax3.set_xlabel("x")
+    ax3.set_ylabel("y")
+    ax3.set_zlabel("z")
+    ax3.set_title("perspective", fontsize=9)
+    from matplotlib.patches import Rectangle
+
+    for k, (a, b, name) in enumerate(((0, 2, "front (x-z)"), (1, 2, "side (y-z)")), start=2):
+        ax = fig.add_subplot(1, 3, k)
+        if len(occ):
+            ax.scatter(occ[:, a], occ[:, b], c="#9b59b6", marker="s", s=8, alpha=0.25, lw=0,
+                       label=f"learned obstacle ({len(occ)} voxels)")
+        if len(o):
+            ax.quiver(o[:, a], o[:, b], gdir[:, a], gdir[:, b], color="#e84393", scale=30, width=0.003,
+                      label=f"obstacle points |O|={len(o)}")
+        for c, hh in boxes:
+            ax.add_patch(Rectangle((c[a] - hh[a], c[b] - hh[b]), 2 * hh[a], 2 * hh[b], fill=False,
+                                   ec="k", lw=1.2))
+        links = _links(record.states, cfg.n_links)
+        ax.plot(links[:, cfg.centre_link, a], links[:, cfg.centre_link, b], "-", color="#1f77b4",
+                lw=1, label="rope centre path")
+        ax.plot(links[-1, :, a], links[-1, :, b], ".-", color="#d62728", ms=3, lw=0.8,
+                label="rope at the end")
+        ax.add_patch(plt.Circle((cfg.goal[a], cfg.goal[b]), cfg.goal_radius_m, fill=False,
+                                ec="#2ca02c", lw=1.5))
+        ax.set_xlim(lo[a], hi[a])
+        ax.set_ylim(lo[b], hi[b])
+        ax.set_aspect("equal")
+        ax.set_title(name + " (hook outlined)", fontsize=9)
+        if k == 2:
+            ax.legend(loc="lower left", fontsize=6)
+    fig.suptitle(f"learned GPIS, {'mu + Z sigma' if use_unc else 'mu'} <= 0 - {record.title}",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_episode(path: Path, record: EpisodeRecord) -> list[Path]:
+    """The rope's figures: ``path`` (Fig. 3 camera view) and ``gpis.png`` beside it (Fig. 4)."""
+    path = Path(path)
+    out = [plot_camera_view(path, record)]
+    if record.gpis is not None:
+        out.append(plot_gpis_voxels(path.with_name("gpis.png"), record))
+    return out

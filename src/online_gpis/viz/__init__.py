@@ -1,0 +1,1 @@
+"""Figures shared by several tasks (no simulator imports)."""

@@ -1,0 +1,83 @@
+"""The task and method registries: one list of tasks, and a contract every (task, method) meets."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from online_gpis.config import ConfigError
+from online_gpis.control.methods import METHODS, method_spec
+from online_gpis.experiments.run import make_config, run_episode
+from online_gpis.tasks.base import TASKS, runnable_tasks, task_room
+from online_gpis.tracking import ESTIMATORS, TrueState, make_estimator
+
+
+def test_one_list_of_tasks_and_methods():
+    assert set(runnable_tasks()) == {"peg-u", "peg-i", "peg-t", "rope", "point"}
+    assert "peg-empty" in TASKS and "peg-empty" not in runnable_tasks()
+    assert set(METHODS) >= {"gpis", "gpis-no-uncertainty", "mppi", "tampc"}
+    with pytest.raises(ValueError, match="known tasks"):
+        task_room("nope")
+    with pytest.raises(ValueError, match="known"):
+        method_spec("nope")
+    with pytest.raises(ValueError, match="known"):
+        make_estimator("nope", None, None)
+    assert "true" in ESTIMATORS
+
+
+def test_cli_lists_come_from_the_registry():
+    from online_gpis.cli import build_parser
+
+    p = build_parser()
+    run = next(a for a in p._subparsers._group_actions[0].choices["run"]._actions if a.dest == "task")
+    assert tuple(run.choices) == runnable_tasks()
+
+
+def test_method_switches_come_from_the_method_registry():
+    for m, spec in METHODS.items():
+        cfg = make_config("point", m)
+        for k, v in spec.cost_switches.items():
+            assert getattr(cfg.cost, k) == v, (m, k)
+
+
+def test_layout_only_where_a_task_takes_layouts():
+    with pytest.raises(ConfigError, match="takes no layout"):
+        make_config("point", "gpis", 0, ["layout=x.yaml"])
+
+
+def test_voxel_prior_needs_a_camera(tmp_path):
+    cfg = make_config("point", "gpis", 0, ["gpis.prior=voxel", "max_steps=2", "figure=false"])
+    with pytest.raises(ValueError, match="has no camera"):
+        run_episode(cfg, None, progress=False)
+
+
+def test_true_state_estimator_passes_the_state_through():
+    est = TrueState()
+    obs = np.arange(5.0)
+    assert np.array_equal(est.reset(obs, None, {}), obs)
+    out = est.update(obs, None, {})
+    out[0] = 99.0
+    assert obs[0] == 0.0  # a copy, not a view
+
+
+@pytest.mark.parametrize("method", ["gpis", "gpis-no-uncertainty", "mppi", "tampc"])
+def test_contract_point_every_method(tmp_path, method):
+    """Seeded determinism, finite states, action bounds, a complete run folder."""
+    over = ["mppi.samples=64", "max_steps=6"]
+    cfg = make_config("point", method, 1, over)
+    a = run_episode(cfg, tmp_path / "a", progress=False)
+    b = run_episode(cfg, tmp_path / "b", progress=False)
+    assert a["steps"] == b["steps"]
+    files = {p.name for p in (tmp_path / "a").iterdir()}
+    assert {"config.json", "steps.csv", "summary.json", "figure.png"} <= files
+    rows = list(csv.DictReader(open(tmp_path / "a" / "steps.csv")))
+    rows_b = list(csv.DictReader(open(tmp_path / "b" / "steps.csv")))
+    x = np.array([[float(r[f"x{i}"]) for i in range(3)] for r in rows])
+    xe = np.array([[float(r[f"xe{i}"]) for i in range(3)] for r in rows])
+    u = np.array([[float(r[f"u{i}"]) for i in range(2)] for r in rows])
+    assert np.isfinite(x).all() and np.array_equal(x, xe)  # the true-state estimator
+    assert (np.abs(u) <= 1.0 + 1e-9).all()
+    assert [r["x0"] for r in rows] == [r["x0"] for r in rows_b]
+    conf = json.loads((tmp_path / "a" / "config.json").read_text())["config"]
+    assert conf["estimator"] == "true" and conf["method"] == method

@@ -1,0 +1,204 @@
+"""Rope task: the physical checks of the scene, the camera, IK, the Gymnasium contract and data."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+pytest.importorskip("mujoco")
+
+from online_gpis.config import ConfigError  # noqa: E402
+from online_gpis.tasks.rope import RopeConfig, collect_rope_dynamics, make_rope_env  # noqa: E402
+from online_gpis.tasks.rope import scene as rope_scene  # noqa: E402
+from online_gpis.tasks.rope.checks import force_limit_check, scripted_escape  # noqa: E402
+
+pytestmark = pytest.mark.sim
+
+MAX_STRETCH = 0.03
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make_rope_env()
+    yield e
+    e.close()
+
+
+def _centre(obs: np.ndarray) -> np.ndarray:
+    return obs[3 * 12:3 * 13]
+
+
+# --------------------------------------------------------------------------- contract
+def test_spaces_reset_and_determinism(env):
+    obs, info = env.reset(seed=0)
+    assert env.nx == 81 and env.nu == 6 and env.n_links == 25 and env.centre_link == 12
+    assert obs.shape == (81,) and obs.dtype == np.float64 and env.observation_space.contains(obs)
+    assert env.action_space.shape == (6,) and np.allclose(env.action_space.high, 0.02)
+    for key in ("success", "distance", "in_contact", "grippers", "ik_clipped", "ik_error_m",
+                "u_clipped", "max_stretch"):
+        assert key in info
+    assert info["grippers"].shape == (2, 3)
+    np.testing.assert_allclose(obs[75:].reshape(2, 3), info["grippers"])
+    # settled start: tools near y +-0.3, the rope hanging between them under the hook
+    assert np.allclose(np.abs(info["grippers"][:, 1]), 0.3, atol=0.03)
+    assert 0.30 < _centre(obs)[2] < 0.40 and not info["success"]
+    again, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs, again)
+    other, _ = env.reset(seed=1)
+    assert np.abs(other - obs).max() > 0.005
+    with pytest.raises(ValueError):
+        env.reset(seed=0, options={"start": 1})
+
+
+def test_action_is_clipped_and_step_returns_gym_tuple(env):
+    env.reset(seed=0)
+    before = env.commanded_tools
+    obs, reward, terminated, truncated, info = env.step(np.array([0.5, 0, 0, 0, 0, -0.5]))
+    assert info["u_clipped"] and not info["ik_clipped"]
+    moved = env.commanded_tools - before
+    np.testing.assert_allclose(moved, [[0.02, 0, 0], [0, 0, -0.02]], atol=1e-3)
+    assert reward == pytest.approx(-info["distance"]) and not terminated and not truncated
+    with pytest.raises(ValueError):
+        env.step(np.zeros(5))
+
+
+# --------------------------------------------------------------------------- physical checks
+def test_straight_lift_is_caught_by_the_hook(env):
+    cfg = env.config
+    obs, _ = env.reset(seed=0)
+    best, stretch, contact = np.inf, 0.0, False
+    for _ in range(150):
+        obs, _, terminated, _, info = env.step(np.array([0, 0, 0.01, 0, 0, 0.01]))
+        best = min(best, info["distance"])
+        stretch = max(stretch, info["max_stretch"])
+        contact |= info["in_contact"]
+        assert not terminated
+    assert contact and best > 0.1
+    arm_bottom = cfg.arm_pos[2] - cfg.arm_half[2]
+    assert _centre(obs)[2] < arm_bottom  # still under the arm
+    assert stretch < MAX_STRETCH
+
+
+def test_scripted_escape_reaches_the_goal(env):
+    step, infos = scripted_escape(env, seed=3)
+    assert step is not None and step <= 110, f"escape failed, closest {min(i['distance'] for i in infos)}"
+    assert not any(i["ik_clipped"] for i in infos)
+    assert max(i["max_stretch"] for i in infos) < MAX_STRETCH
+
+
+def test_force_limits_keep_the_rope_from_tunnelling():
+    # workspace opened up to z 1.4 and the tools commanded to z 1.3: only the actuator force
+    # limits stand in the way (with unlimited force the rope is pulled through above z 1.19)
+    cfg = RopeConfig()
+    out = force_limit_check(seed=0, z_m=1.3, steps=60)
+    assert out["highest_centre_z"] < cfg.arm_pos[2] + cfg.arm_half[2]
+    assert out["deepest_penetration_m"] < 0.002
+    assert out["commanded_z"] > 1.25  # the command went far up ...
+    assert out["actual_z"] < 1.2  # ... the force-limited arms stalled
+    assert out["max_stretch"] < MAX_STRETCH
+
+
+# --------------------------------------------------------------------------- camera
+def test_barrier_hides_the_arm_top_not_the_rope(env):
+    import mujoco
+
+    env.reset(seed=0)
+    m = env.model
+    s = rope_scene
+    without = env.render_depth_and_segmentation((s.GROUP_STATIC, s.GROUP_ARM_TOP))[1]
+    with_b = env.render_depth_and_segmentation((s.GROUP_STATIC, s.GROUP_BARRIER, s.GROUP_ARM_TOP))[1]
+    for name in (s.ARM_TOP_GEOM, s.TIP_GEOM):
+        gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        seen = without == gid
+        assert seen.sum() > 50, name
+        assert (with_b[seen] != gid).mean() > 0.99, name
+    rope_alone = np.isin(env.render_depth_and_segmentation((s.GROUP_ROPE,))[1], env.ids.link_geoms)
+    frame = env.render_frame()
+    assert frame.depth.shape == frame.rope_mask.shape == (240, 320)
+    assert (frame.rope_mask & rope_alone).sum() / rope_alone.sum() > 0.8  # the right arm hides a bit
+    no_robot = env.render_depth_and_segmentation(
+        (s.GROUP_STATIC, s.GROUP_ROPE, s.GROUP_BARRIER, s.GROUP_ARM_TOP))[1]
+    assert (np.isin(no_robot, env.ids.link_geoms) & rope_alone).sum() / rope_alone.sum() > 0.98
+
+
+def test_depth_is_along_the_optical_axis_and_cloud_round_trips(env):
+    cfg = env.config
+    depth, cam = env.scene_depth, env.camera
+    assert depth.shape == (cfg.image_height, cfg.image_width)
+    # points on the pole's camera-facing side project to pixels whose depth is their z
+    pts = np.array([[0.9, -0.02, z] for z in np.linspace(0.1, 0.7, 7)])
+    u, v, z = cam.project(pts)
+    assert ((u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)).all()
+    np.testing.assert_allclose(depth[np.floor(v).astype(int), np.floor(u).astype(int)], z, atol=0.005)
+    cloud = env.scene_cloud
+    assert cloud.ndim == 2 and cloud.shape[1] == 3 and len(cloud) > 1000
+    assert (cloud >= np.array(cfg.cloud_low)).all() and (cloud <= np.array(cfg.cloud_high)).all()
+    cu, cv, cz = cam.project(cloud)
+    np.testing.assert_allclose(cz, depth[np.floor(cv).astype(int), np.floor(cu).astype(int)], atol=1e-6)
+    # every back-projected pixel lies on the floor or on a box surface; the barrier (visual
+    # only) is in D too
+    boxes = [(cfg.pole_pos, cfg.pole_half), (cfg.arm_pos, cfg.arm_half), (cfg.tip_pos, cfg.tip_half),
+             (cfg.arm_top_pos, cfg.arm_top_half), (cfg.barrier_pos, cfg.barrier_half)]
+    dist = [np.abs(cloud[:, 2])]
+    for centre, half in boxes:
+        q = np.abs(cloud - np.array(centre)) - np.array(half)
+        dist.append(np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)))
+    dist = np.stack(dist)  # (6, P)
+    assert np.quantile(dist.min(axis=0), 0.99) < 0.003 and dist.min(axis=0).max() < 0.01
+    assert (dist.argmin(axis=0) == len(boxes)).sum() > 20  # barrier pixels
+
+
+# --------------------------------------------------------------------------- IK
+def test_ik_reaches_targets_and_flags_unreachable(env):
+    env.reset(seed=0)
+    target = env.commanded_tools + np.array([[-0.02, 0.01, 0.02], [-0.01, -0.02, 0.02]])
+    res = env.ik.solve(env.joint_targets, target)
+    assert res.error_m.max() < 1e-3 and res.q.shape == (16,)
+    assert ((res.q >= env.ik.lower) & (res.q <= env.ik.upper)).all()
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.array([-0.02, 0.01, 0.02, -0.01, -0.02, 0.02]) / 5)
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.zeros(6))
+    assert info["ik_error_m"] < 1e-3 and not info["ik_clipped"]
+    assert np.linalg.norm(info["grippers"] - info["commanded"], axis=1).max() < 2e-3
+    far = env.ik.solve(env.joint_targets, np.array([[1.6, 0.3, 1.0], [1.6, -0.3, 1.0]]))
+    assert far.error_m.min() > env.config.ik_tol_m
+    # a command outside the workspace box is clipped and flagged
+    env.reset(seed=0)
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.array([0, 0, -0.02, 0, 0, -0.02]))
+    assert info["ik_clipped"] and info["workspace_clipped"]
+    assert info["commanded"][:, 2].min() == pytest.approx(env.config.workspace_low[2], abs=1e-3)
+
+
+# --------------------------------------------------------------------------- config and data
+def test_config_validation_and_overrides():
+    with pytest.raises(ConfigError):
+        RopeConfig(n_links=24)
+    with pytest.raises(ConfigError):
+        RopeConfig(max_separation_m=1.5)
+    with pytest.raises(ConfigError):
+        RopeConfig(workspace_low=(1.0, 0.0, 0.0), workspace_high=(0.5, 1.0, 1.0))
+    with pytest.raises(ConfigError):
+        make_rope_env(step_limit_m=-1.0)
+
+
+def test_free_rope_dynamics_data():
+    cfg = RopeConfig()
+    data = collect_rope_dynamics(2, 15, seed=0, settle_steps=3)
+    again = collect_rope_dynamics(2, 15, seed=0, settle_steps=3)
+    assert data.X.shape == data.X_next.shape == (30, 81) and data.u.shape == (30, 6)
+    assert data.episode.tolist() == [0] * 15 + [1] * 15
+    np.testing.assert_array_equal(data.X, again.X)
+    np.testing.assert_allclose(data.X_next[:, 75:] - data.X[:, 75:], data.u, atol=1e-12)
+    assert np.linalg.norm(data.u.reshape(-1, 2, 3), axis=2).max() <= 0.02 + 1e-12
+    tools = data.X_next[:, 75:].reshape(-1, 2, 3)
+    assert (tools >= np.array(cfg.workspace_low) - 1e-9).all()
+    assert (tools <= np.array(cfg.workspace_high) + 1e-9).all()
+    assert np.linalg.norm(tools[:, 0] - tools[:, 1], axis=1).max() <= cfg.max_separation_m + 1e-9
+    # consecutive steps of an episode chain up
+    np.testing.assert_array_equal(data.X[1:15], data.X_next[:14])
