@@ -95,6 +95,15 @@ def main(argv: list[str] | None = None) -> int:
                                 traj=n_traj, steps=steps, seed=data_seed,
                                 step_limit=args.step_limit)
     t_data = time.time() - t0
+    # drop whole trajectories in which the simulation went unstable (MuJoCo resets a diverging
+    # state and warns): non-finite values or a link jumping more than 10 cm in one 0.1 s step
+    jump = np.abs(X_next - X)[:, : 3 * N_LINKS].reshape(len(X), N_LINKS, 3)
+    bad_rows = (~np.isfinite(X).all(1) | ~np.isfinite(X_next).all(1)
+                | (np.linalg.norm(jump, axis=-1).max(1) > 0.1))
+    bad_eps = np.unique(episode[bad_rows])
+    keep_rows = ~np.isin(episode, bad_eps)
+    X, u, X_next, episode = X[keep_rows], u[keep_rows], X_next[keep_rows], episode[keep_rows]
+    print(f"dropped {len(bad_eps)} unstable trajectories ({int((~keep_rows).sum())} rows)")
 
     train_cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, seed=args.seed)
     xr, yr = relative_targets(torch.from_numpy(X).float(), torch.from_numpy(X_next).float())
@@ -130,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python " + shlex.join([sys.argv[0], *cli_args]),
         "seed": args.seed,
         "data": {"trajectories": n_traj, "steps": steps, "seed": data_seed, "rows": int(len(X)),
-                 "step_limit_m": args.step_limit,
+                 "step_limit_m": args.step_limit, "dropped_unstable_trajectories": int(len(bad_eps)),
                  "n_train": result.n_train, "n_val": n_val},
         "model": {"hidden": list(ROPE_MLP_CONFIG.hidden), "frame": "links' centroid"},
         "train": {"lr": train_cfg.lr, "epochs": train_cfg.epochs,

@@ -108,14 +108,20 @@ class GPISMPPIController(Controller):
         self._t = 0
         self._x0: torch.Tensor | None = None
         self.last_terms: dict[str, float] = {}
+        #: per-command time split (s): nominal rollouts, GPIS queries of the cost, eq. 5, all costs
+        self._timers = dict.fromkeys(("rollout_s", "gpis_query_s", "obstacle_cost_s", "cost_s"), 0.0)
 
     # ------------------------------------------------------------------ MPPI callbacks
 
     def _dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        return self.f(x, u)
+        t0 = time.perf_counter()
+        out = self.f(x, u)
+        self._timers["rollout_s"] += time.perf_counter() - t0
+        return out
 
     def _trajectory_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """states (M, K, T, nx) -> cost (M, K)."""
+        t_start = time.perf_counter()
         m, k, t, nx = states.shape
         x0 = self._x0.expand(m, k, 1, nx)
         full = torch.cat([x0, states], dim=2).reshape(m * k, t + 1, nx)  # (MK, T+1, nx)
@@ -143,11 +149,15 @@ class GPISMPPIController(Controller):
             else:
                 score = self.gpis.posterior(roll).mean
             j_c = collision_cost(score, cc.c)
+            t_q = time.perf_counter()
+            self._timers["gpis_query_s"] += t_q - t_start
             o, og = self._obstacles if self._obstacles is not None else self._obstacle_set()
             j_o = obstacle_cost(traj, o.to(traj.dtype), og.to(traj.dtype))
+            self._timers["obstacle_cost_s"] += time.perf_counter() - t_q
             total = total + cc.alpha * j_o + j_c
             terms.update(J_c=j_c, J_o=j_o)
         self._last_terms_batch = terms
+        self._timers["cost_s"] += time.perf_counter() - t_start
         return total.reshape(m, k)
 
     # ------------------------------------------------------------------ contract
@@ -207,6 +217,8 @@ class GPISMPPIController(Controller):
     def command(self, state: torch.Tensor) -> torch.Tensor:
         state = self.check_state(state, self.nx)
         t0 = time.perf_counter()
+        for key in self._timers:
+            self._timers[key] = 0.0
         x = state.to(self.device, self.dtype)
         self._x0 = x.reshape(1, 1, 1, self.nx)
         cc = self.cost_cfg
@@ -224,6 +236,7 @@ class GPISMPPIController(Controller):
         self.last_terms = terms
         self.diagnostics.update(
             plan_s=time.perf_counter() - t0,
+            **self._timers,
             n_obstacles=0 if self._obstacles is None else int(self._obstacles[0].shape[0]),
             component_s=self._s,
             **{f"cost_{k}": v for k, v in terms.items()},

@@ -98,8 +98,12 @@ def make_config(
     cfg = default_config(task, method, seed)
     if overrides:
         cfg = apply_overrides(cfg, list(overrides))
-    if cfg.layout is not None and not task_room(task).default_config(task, method).layouts:
+    room = task_room(task)
+    if cfg.layout is not None and not room.default_config(task, method).layouts:
         raise ConfigError(f"task {task!r} takes no layout files (got layout={cfg.layout!r})")
+    validate = getattr(room, "validate", None)
+    if validate is not None:  # the task's own options (env), before anything runs or is written
+        validate(cfg)
     return cfg
 
 

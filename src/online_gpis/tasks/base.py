@@ -12,7 +12,9 @@ when used, so importing this module imports no simulator. A room is a module wit
   cost and TAMPC parameters, step budget, env options, state estimator);
 * ``bind(cfg) -> TaskBinding``: the env and what a controller needs from it (nominal dynamics,
   component map, goal components, camera, scene point cloud);
-* ``plot_episode(path, record) -> list[Path]``: the task's figures of one episode.
+* ``plot_episode(path, record) -> list[Path]``: the task's figures of one episode;
+* optionally ``validate(cfg)``: check the task's own options (raise ``ConfigError``) before a run
+  starts or writes anything.
 
 The experiment loop (``experiments/run.py``) and the CLI know no task by name: they read this
 registry.

@@ -17,6 +17,7 @@ the goal; ``truncated`` at ``max_steps``.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -118,6 +119,7 @@ class RopeEnv(gym.Env):
         self._q_cmd = self.ik.home.copy()  # (16,) joint targets
         self._p_cmd = np.zeros((2, 3))  # commanded tool positions (m)
         self._steps = 0
+        self._timing = {"ik_s": 0.0, "physics_s": 0.0}
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._scene_depth: np.ndarray | None = None
         self._scene_cloud: np.ndarray | None = None
@@ -222,14 +224,17 @@ class RopeEnv(gym.Env):
         """Command tool positions (2, 3); return (workspace clipped, IK error m)."""
         wanted = np.asarray(targets, dtype=np.float64)
         p, ws_clipped = self.clip_to_workspace(wanted)
+        t0 = time.perf_counter()
         res = self.ik.solve(self._q_cmd, p)
         ik_err = float(np.linalg.norm(res.positions - p, axis=1).max())
+        t1 = time.perf_counter()
         q0, q1 = self._q_cmd, res.q
         m, d = self.model, self.data
         n = self.config.substeps
         for k in range(1, n + 1):
             d.ctrl[:] = q0 + (q1 - q0) * (k / n)
             mujoco.mj_step(m, d)
+        self._timing = {"ik_s": t1 - t0, "physics_s": time.perf_counter() - t1}
         self._q_cmd = q1
         # what the joint targets really command (equal to p within the IK tolerance)
         self._p_cmd = res.positions
@@ -304,6 +309,7 @@ class RopeEnv(gym.Env):
             "ik_error_m": ik_err,
             "max_stretch": self.max_stretch(links, tools),
             "steps": self._steps,
+            **self._timing,
         }
 
     # ------------------------------------------------------------------ rendering
@@ -370,7 +376,9 @@ class RopeEnv(gym.Env):
         return r.render().copy()
 
     def _capture_scene(self) -> None:
-        # the environment alone: hook, floor, barrier, arm top; no robot, rope or goal
+        # the environment alone: hook, floor, barrier, arm top; no robot, rope or goal. The
+        # static geoms' poses exist only after a forward pass (a fresh MjData has none)
+        mujoco.mj_forward(self.model, self.data)
         depth, _ = self.render_depth_and_segmentation(
             (scene.GROUP_STATIC, scene.GROUP_BARRIER, scene.GROUP_ARM_TOP))
         cloud = back_project(self.camera, depth)

@@ -73,6 +73,11 @@ def rope_config(cfg: Any) -> RopeConfig:
     return from_dict(RopeConfig, {**dict(cfg.env), "max_steps": cfg.max_steps}, _prefix="env.")
 
 
+def validate(cfg: Any) -> None:
+    """Check the run's env options (``--set env.<key>=...``) without building the scene."""
+    rope_config(cfg)
+
+
 def bind(cfg: Any) -> TaskBinding:
     """The MuJoCo rope env and the shipped rope MLP."""
     from online_gpis.dynamics.rope import link_components, load_rope_dynamics
