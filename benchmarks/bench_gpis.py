@@ -1,10 +1,10 @@
 """GPIS speed at the paper's scales, against the straightforward GPyTorch path, in one run.
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_gpis.py            # CPU, 1 thread (+ CUDA if present)
-    OMP_NUM_THREADS=1 python benchmarks/bench_gpis.py --quick    # smaller subsets
+    OMP_NUM_THREADS=1 python benchmarks/bench_gpis.py --scales peg     # CPU, 1 thread (+ CUDA if present)
+    OMP_NUM_THREADS=1 python benchmarks/bench_gpis.py --quick          # smaller subsets
+    python benchmarks/bench_gpis.py --scales rope --threads 1,2        # the rope control step, A/B
 
-For each scale (peg: N 1,000 training points, M 10,000 queries, n 1 component; rope: N 3,000,
-M 187,500, n 25) it prints:
+Peg (N 1,000 training points, M 10,000 queries, n 1 component; ``bench_scale``) prints:
 
 * update: add one step's points (2 n) + refit (fit_steps Adam steps) + refactor;
 * full query, as the controller issues it: mean + gradient + screened variance (exact wherever the
@@ -18,8 +18,18 @@ M 187,500, n 25) it prints:
   it: its cost grows faster than linearly, see upstream issue 2736);
 * the maximum errors of both against an independent dense float64 posterior on a subset.
 
-The data are a synthetic GPIS problem of the right shape: labelled points along trajectories that
-meet a box obstacle (labels in [-1, 1]) and queries spread like MPPI rollouts around them.
+The peg data are a synthetic GPIS problem of the right shape: labelled points along
+trajectories that meet a box obstacle (labels in [-1, 1]) and queries spread like MPPI rollouts
+around them.
+
+Rope (``bench_rope``; N 3,000, K 300 x T 25 x n 25 = 187,500 rollout points; Table II's rope
+GPIS: nu 0.5, zeta 0.75, voxel prior; the problem of ``benchmarks/rope_problem.py``) times the
+GPIS work of one control step as the controller does it, for today's defaults ("before") and
+the speed options (``ROPE_FAST``, "after"), interleaved in one process for each thread count:
+update (add 25 points + 3 Adam steps + refactor), the obstacle set O, the screened call on all
+rollout points, the J_e variance of one component (M / n points), and eq. 5 on the rollouts;
+then checks that the J_c set and O are identical, the mean error where float64 is required,
+and the local variance against the exact one.
 """
 
 from __future__ import annotations
@@ -176,21 +186,148 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
           f" GFLOP (exact everywhere: {n_query * n_train**2 / 1e9:.1f} GFLOP)")
 
 
+#: the rope's speed options (GPISConfig fields); the controller's J_e call uses var="local"
+ROPE_FAST = dict(mean_precision="float32", screen="bounds", local_points=64, fit_subset=750)
+
+
+def _best(fn, repeat: int) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rope_problem import make_rope_problem
+
+    from online_gpis.control.costs import obstacle_cost
+
+    p = make_rope_problem()
+    x, y, traj, prior = p["x"], p["y"], p["traj"], p["prior"]
+    roll = traj[:, 1:]
+    k, t, n = roll.shape[:3]
+    base = dict(nu=0.5, zeta=0.75, prior="voxel", d_max=3000, fit_steps=3)
+    torch.set_num_threads(1)
+    pre = GPIS(GPISConfig(**base), prior=prior)
+    pre.add(x, y)
+    pre.fit(steps=10)  # realistic hyperparameters before timing
+    warm = dict(lengthscale_init=pre.lengthscale, outputscale_init=pre.outputscale, noise_init=pre.noise)
+    cfgs = {"before": GPISConfig(**base, **warm), "after": GPISConfig(**base, **warm, **fast)}
+    je_var = {"before": "fast", "after": "local"}
+    models = {}
+    for name, cfg in cfgs.items():
+        g = GPIS(cfg, prior=prior)
+        g.add(x[:-n], y[:-n])
+        g.fit(steps=1)
+        models[name] = g
+
+    def update(g: GPIS) -> None:
+        keep = len(x) - n
+        d = g.data
+        d.points, d.labels = d.points[:keep], d.labels[:keep]
+        d.pinned, d.stamps = d.pinned[:keep], d.stamps[:keep]
+        g.update(x[-n:], y[-n:])
+
+    def obstacles(g: GPIS):
+        g._cache.obstacles.clear()
+        return g.obstacle_set()
+
+    print(f"\n== rope: N {len(x)}, K {k} x T {t} x n {n} = {k * t * n} rollout points, "
+          f"labels <= 0: {int((y <= 0).sum())}, < 1: {int((y < 1).sum())}; speed options {fast}")
+    print("   (a shared 2-core machine: others' jobs ran at the same time; compare within a row)")
+    rows: dict[str, dict[str, float]] = {}
+    for th in threads:
+        torch.set_num_threads(th)
+        for name, g in models.items():
+            r = rows.setdefault(f"{name}, {th} thread(s)", {})
+            r["update"] = _best(lambda g=g: update(g), repeat)
+            r["obstacle set"] = _best(lambda g=g: obstacles(g), repeat)
+            r["screened query (M)"] = _best(lambda g=g: g.posterior(roll, var="screen"), repeat)
+            r["J_e variance (M/n)"] = _best(
+                lambda g=g, v=je_var[name]: g.posterior(roll[:, :, 0], var=v), repeat
+            )
+            o, og = g.obstacle_set()
+            tr32, o32, og32 = traj.float(), o.float(), og.float()
+            r["obstacle cost (eq. 5)"] = _best(lambda a=(tr32, o32, og32): obstacle_cost(*a), repeat)
+            r["GPIS step total"] = sum(r.values())
+    cols = list(next(iter(rows.values())))
+    print(f"  {'':24s}" + "".join(f"{c:>22s}" for c in cols))
+    for name, r in rows.items():
+        print(f"  {name:24s}" + "".join(f"{r[c] * 1e3:19.0f} ms" for c in cols))
+    for th in threads:
+        b, a = rows[f"before, {th} thread(s)"], rows[f"after, {th} thread(s)"]
+        print(f"  speed-up at {th} thread(s): " + ", ".join(f"{c} {b[c] / a[c]:.1f}x" for c in cols))
+    # exactness: the same hyperparameters in both (set from the fitted ones, no refit)
+    torch.set_num_threads(1)
+    ref, new = (GPIS(GPISConfig(**{**base, "fit_steps": 0}), prior=prior),
+                GPIS(GPISConfig(**{**base, "fit_steps": 0, **fast}), prior=prior))
+    for g in (ref, new):
+        g.add(x, y)
+        g.set_hyperparameters(pre.lengthscale, pre.outputscale, pre.noise)
+    pr, pn = ref.posterior(roll, var="screen"), new.posterior(roll, var="screen")
+    same_jc = torch.equal(pr.upper <= 0, pn.upper <= 0)
+    (o_r, og_r), (o_n, og_n) = ref.obstacle_set(), new.obstacle_set()
+    f64 = pn.mean_err == 0 if pn.mean_err is not None else torch.ones_like(pn.mean, dtype=torch.bool)
+    err64 = float((pn.mean - pr.mean)[f64].abs().max())
+    rel = (pn.mean - pr.mean).abs() / pn.mean_err.clamp_min(1e-300)
+    ratio = float(rel[~f64].max()) if (~f64).any() else 0.0
+    print(f"  hyperparameters: lengthscale {pre.lengthscale:.4f}, outputscale {pre.outputscale:.3f}, "
+          f"noise {pre.noise:.2e}")
+    print(f"  J_c set (mu + Z sigma <= 0) identical to the exact float64 screen: {same_jc} "
+          f"({int((pr.upper <= 0).sum())} of {pr.upper.numel()} points); O identical: "
+          f"{torch.equal(o_r, o_n) and torch.equal(og_r, og_n)} (|O| = {o_r.shape[0]})")
+    print(f"  float64 mean on {float(f64.double().mean()) * 100:.1f} % of M (every point with mu <= 0 "
+          f"and the band its float32 bound leaves), max error there {err64:.1e}; float32 elsewhere: "
+          f"max bound {float(pn.mean_err.max()):.2f}, max error / bound {ratio:.1e}")
+    print(f"  exact variance solves: {float(pn.var_exact.double().mean()) * 100:.2f} % of M (before: "
+          f"{float(pr.var_exact.double().mean()) * 100:.2f} %)")
+    s_pts = roll[:, :, 0]
+    ex = ref.posterior(s_pts, var="all").var
+    for lp in sorted({16, 32, fast.get("local_points", 64), 128, 256}):
+        gl = GPIS(GPISConfig(**{**base, "fit_steps": 0, "local_points": lp}), prior=prior)
+        gl.add(x, y)
+        gl.set_hyperparameters(pre.lengthscale, pre.outputscale, pre.noise)
+        tl = _best(lambda gl=gl: gl.posterior(s_pts, var="local"), 2)
+        lv = gl.posterior(s_pts, var="local").var
+        rel = (lv - ex) / ex
+        je = ((lv.sum(-1) - ex.sum(-1)) / ex.sum(-1)).abs()
+        print(f"  local variance, {lp:3d} points: {tl * 1e3:6.1f} ms; local - exact >= 0: "
+              f"{bool((lv >= ex * (1 - 1e-9)).all())}; relative error median {float(rel.median()):.1e}, "
+              f"max {float(rel.max()):.1e}; J_e per sample: max relative error {float(je.max()):.1e}")
+    fv = ref.posterior(s_pts, var="fast").var
+    print(f"  ('fast' float32 variance for comparison: relative error median "
+          f"{float(((fv - ex) / ex).abs().median()):.1e}, max {float(((fv - ex) / ex).abs().max()):.1e})")
+    print(f"  floor: mean {k * t * n * len(x) * 20 / 1e9:.0f} GFLOP (~20 flops/pair; float32 here "
+          f"~2 ns/pair/thread), exact variance {pn.var_exact.sum().item() * len(x) ** 2 / 1e9:.0f} GFLOP "
+          "of float64 triangular solves (all candidates: "
+          f"{pr.var_exact.sum().item() * len(x) ** 2 / 1e9:.0f}), "
+          f"refactor N^3/3 = {len(x) ** 3 / 3e9:.0f} GFLOP")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller subsets for the slow paths")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", default="1", help="comma-separated thread counts")
     parser.add_argument("--fit-steps", type=int, default=GPISConfig().fit_steps)
     parser.add_argument("--scales", default="peg,rope")
+    parser.add_argument("--repeat", type=int, default=2)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    threads = [int(t) for t in args.threads.split(",")]
     devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
-    scales = {"peg": (1000, 10_000, 1), "rope": (3000, 187_500, 25)}
-    for dev in devices:
-        for name in args.scales.split(","):
-            n, m, nc = scales[name]
-            subset = (500 if args.quick else 2000) if name == "rope" else (2000 if args.quick else 10_000)
-            bench_scale(name, n, m, nc, dev, subset, args.fit_steps)
+    for name in args.scales.split(","):
+        if name == "rope":
+            bench_rope(threads, args.repeat, ROPE_FAST)
+            continue
+        for th in threads:
+            torch.set_num_threads(th)
+            for dev in devices:
+                bench_scale(name, 1000, 10_000, 1, dev, 2000 if args.quick else 10_000, args.fit_steps)
 
 
 if __name__ == "__main__":

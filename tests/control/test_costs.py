@@ -91,3 +91,16 @@ def test_obstacle_cost_is_accurate_in_float32_in_a_large_scene():
         ref = obstacle_cost(traj.double(), o.double(), g.double(), min_dist=1e-6)
         got = obstacle_cost(traj, o, g, min_dist=1e-6).double()
         torch.testing.assert_close(got, ref, rtol=2e-4, atol=0.0)
+
+
+def test_obstacle_cost_chunks_are_bit_identical():
+    """Chunking over samples bounds the memory at the rope's scale without changing a value."""
+    gen = torch.Generator().manual_seed(2)
+    for dtype, (k, t, n, m) in ((torch.float32, (60, 6, 5, 30)), (torch.float64, (41, 4, 3, 7))):
+        traj = torch.rand(k, t + 1, n, 3, generator=gen, dtype=torch.float64).to(dtype)
+        o = torch.rand(m, 3, generator=gen, dtype=torch.float64).to(dtype)
+        g = torch.randn(m, 3, generator=gen, dtype=torch.float64).to(dtype)
+        traj[:4, 2, 0] = o[:4] + 1e-5  # rows recomputed as |x - o|^2 in some chunks only
+        whole = obstacle_cost(traj, o, g, chunk_pairs=1 << 30)
+        for chunk in (1, t * n * m, 7 * t * n * m + 3):
+            assert torch.equal(obstacle_cost(traj, o, g, chunk_pairs=chunk), whole)

@@ -44,10 +44,17 @@ def obstacle_alignment(step: torch.Tensor, obstacle_grads: torch.Tensor) -> torc
 
 #: relative rounding accepted in eq. 5's matmul-form squared distances (see obstacle_cost)
 _REFINE = 1e-4
+#: (rollout point, obstacle point) pairs per chunk of eq. 5: whole samples, so that the
+#: (K, T, n, |O|) temporaries stay near 16 MB in float32 at the rope's 187,500 rollout points
+OBSTACLE_CHUNK_PAIRS = 1 << 22
 
 
 def obstacle_cost(
-    traj: torch.Tensor, obstacles: torch.Tensor, obstacle_grads: torch.Tensor, min_dist: float = 1e-3
+    traj: torch.Tensor,
+    obstacles: torch.Tensor,
+    obstacle_grads: torch.Tensor,
+    min_dist: float = 1e-3,
+    chunk_pairs: int = OBSTACLE_CHUNK_PAIRS,
 ) -> torch.Tensor:
     """Eq. (5): (1/|O|) sum_t sum_i sum_o align(x_{t-1}^i, x_t^i, o) / d(x_t^i, o)^2.
 
@@ -57,13 +64,15 @@ def obstacle_cost(
     Args:
         traj: (K, T + 1, n, 3).
         obstacles: (|O|, 3) obstacle points, obstacle_grads: (|O|, 3) GPIS gradients there.
+        chunk_pairs: samples are evaluated in chunks of about this many pairs (at least one
+            sample), which bounds the memory; each sample's value is the same as in one piece
+            (tests/control/test_costs.py checks bit equality).
     """
     k = traj.shape[0]
     n_obs = obstacles.shape[0]
     step = traj[:, 1:] - traj[:, :-1]  # (K, T, n, 3)
     if n_obs == 0 or step.numel() == 0:  # no obstacles, no rollouts, no steps or no components
         return traj.new_zeros(k)
-    align = obstacle_alignment(step, obstacle_grads)  # (K, T, n, |O|)
     # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
     # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the rollout points with a pair
     # closer than eps / _REFINE times that (the pairs that dominate 1 / d^2) get their rows
@@ -74,14 +83,41 @@ def obstacle_cost(
     o = obstacles - c
     x2 = (x * x).sum(-1, keepdim=True)  # (K, T, n, 1)
     o2 = (o * o).sum(-1)  # (|O|,)
+    tol = (torch.finfo(x2.dtype).eps / _REFINE) * (x2.amax() + o2.amax())  # over all samples
+    per = max(1, step[0].numel() // 3 * n_obs)  # pairs per sample
+    kc = max(1, chunk_pairs // per)
+    if kc >= k:
+        return _obstacle_chunk(step, x, x2, o, o2, obstacle_grads, tol, min_dist)
+    out = traj.new_empty(k)
+    for k0 in range(0, k, kc):
+        k1 = min(k0 + kc, k)
+        out[k0:k1] = _obstacle_chunk(
+            step[k0:k1], x[k0:k1], x2[k0:k1], o, o2, obstacle_grads, tol, min_dist
+        )
+    return out
+
+
+def _obstacle_chunk(
+    step: torch.Tensor,
+    x: torch.Tensor,
+    x2: torch.Tensor,
+    o: torch.Tensor,
+    o2: torch.Tensor,
+    obstacle_grads: torch.Tensor,
+    tol: torch.Tensor,
+    min_dist: float,
+) -> torch.Tensor:
+    """Eq. 5 for a chunk of samples: steps (k, T, n, 3), centred points x (k, T, n, 3) with
+    squared norms x2 (k, T, n, 1), centred obstacles o (|O|, 3), o2 (|O|,); -> (k,)."""
+    n_obs = o.shape[0]
+    align = obstacle_alignment(step, obstacle_grads)  # (k, T, n, |O|)
     d2 = torch.addmm(o2, x.reshape(-1, 3), o.T, alpha=-2.0).reshape(*x.shape[:-1], n_obs)
-    d2.add_(x2)  # (K, T, n, |O|)
-    tol = (torch.finfo(d2.dtype).eps / _REFINE) * (x2.amax() + o2.amax())
-    near = (d2.amin(-1) < tol).nonzero(as_tuple=True)  # rollout points (K, T, n) near an obstacle
+    d2.add_(x2)  # (k, T, n, |O|)
+    near = (d2.amin(-1) < tol).nonzero(as_tuple=True)  # rollout points (k, T, n) near an obstacle
     if near[0].numel():
         d2[near] = (x[near].unsqueeze(-2) - o).square().sum(-1)  # (m, |O|)
     d2.clamp_min_(min_dist**2)
-    return (align / d2).sum(dim=(1, 2, 3)) / n_obs
+    return (align.div_(d2)).sum(dim=(1, 2, 3)) / n_obs
 
 
 def collision_cost(upper: torch.Tensor, c: float) -> torch.Tensor:

@@ -47,9 +47,10 @@ class CostConfig:
     use_uncertainty: bool = True
     #: False: plain MPPI on the goal cost (no GPIS terms, no learning)
     use_gpis: bool = True
-    #: variance of J_e: "all" (exact float64) or "fast" (float32 solves, exact float64 wherever
-    #: the collision indicator can fire); see GPIS.posterior
-    exploration_var: Literal["all", "fast"] = "fast"
+    #: variance of J_e: "all" (exact float64), "fast" (float32 solves, exact float64 wherever
+    #: the collision indicator can fire) or "local" (conditioned on the nearest training points:
+    #: an upper bound of the exact variance, error in docs/gpis.md); see GPIS.posterior
+    exploration_var: Literal["all", "fast", "local"] = "fast"
 
     def __post_init__(self) -> None:
         check(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")

@@ -45,7 +45,10 @@ from online_gpis.gpis.kernels import (
 from online_gpis.gpis.mll import exact_mll_loss
 from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
 
-VarMode = Literal["none", "screen", "fast", "all"]
+VarMode = Literal["none", "screen", "fast", "all", "local"]
+_VAR_MODES = ("none", "screen", "fast", "all", "local")
+#: unit roundoff of float32
+_U32 = 2.0**-24
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,33 @@ class GPISConfig:
     #: with block * N <= solve_elems (at least one chunk; 2^19 float64 values = 4 MB), whose rows
     #: are split by the screen and solved once each
     solve_elems: int = 1 << 19
+    # --- speed options for large problems (the rope); the defaults keep the exact dense paths
+    #: "float64": every query's mean in float64. "float32": calls with var="screen" or "local"
+    #: and no gradient evaluate the kernel rows of all queries in float32 with an a-priori error
+    #: bound per query (see GPIS._residual32) and recompute in float64 every query whose bound
+    #: does not prove ``mean > max(-Z, 0) sigma_max``: every query the collision indicator can
+    #: fire on, and every query near it, has its float64 mean; the others hold the float32 value
+    #: (error within the reported bound, ``Posterior.mean_err``)
+    mean_precision: Literal["float64", "float32"] = "float64"
+    #: "mean": var="screen" solves the exact variance wherever mu <= max(-Z, 0) sigma_max.
+    #: "bounds" (needs zeta > 0.5): first decides mu + Z sigma <= 0 with upper bounds of sigma,
+    #: the prior's sqrt(s2) and the local variance (conditioning on the local_points training
+    #: points nearest a block of queries, an upper bound of the exact variance), and solves the
+    #: exact variance only for the queries neither bound decides (see GPIS._posterior_tiered)
+    screen: Literal["mean", "bounds"] = "mean"
+    #: training points conditioned on by the local variance (var="local", screen="bounds")
+    local_points: int = 256
+    #: queries per local neighbourhood (spatially sorted blocks share one neighbourhood)
+    local_block: int = 64
+    #: float64 rows recomputed / solved per batch: batch * N <= recheck_elems (at least 256 rows)
+    recheck_elems: int = 1 << 21
+    #: threads for the query's elementwise chunk loops of the speed paths (0: leave the caller's
+    #: setting; 1 avoids the thread overhead of small ops when the caller uses 2)
+    chunk_threads: int = 0
+    #: refit on a random subset of this many training points (0: all points, the exact gradient);
+    #: a fresh subset each fit(), from a generator seeded with fit_seed
+    fit_subset: int = 0
+    fit_seed: int = 0
 
     def __post_init__(self) -> None:
         check(self.nu in SUPPORTED_NU, f"nu must be one of {SUPPORTED_NU}, got {self.nu}")
@@ -123,6 +153,16 @@ class GPISConfig:
         )
         check(self.chunk_elems >= 1024, f"chunk_elems must be >= 1024, got {self.chunk_elems}")
         check(self.solve_elems >= 1024, f"solve_elems must be >= 1024, got {self.solve_elems}")
+        check(
+            self.mean_precision in ("float64", "float32"),
+            f"mean_precision must be 'float64' or 'float32', got {self.mean_precision!r}",
+        )
+        check(self.screen in ("mean", "bounds"), f"screen must be 'mean' or 'bounds', got {self.screen!r}")
+        check(self.local_points >= 1, f"local_points must be >= 1, got {self.local_points}")
+        check(self.local_block >= 1, f"local_block must be >= 1, got {self.local_block}")
+        check(self.recheck_elems >= 1024, f"recheck_elems must be >= 1024, got {self.recheck_elems}")
+        check(self.chunk_threads >= 0, f"chunk_threads must be >= 0, got {self.chunk_threads}")
+        check(self.fit_subset >= 0, f"fit_subset must be >= 0, got {self.fit_subset}")
 
     @property
     def z(self) -> float:
@@ -139,7 +179,11 @@ class Posterior:
         var: (...) latent posterior variance (no observation noise), or None.
         grad: (..., 3) gradient of the mean w.r.t. the query, or None.
         upper: (...) mu + Z sigma, or None.
-        var_exact: (...) bool, where ``var`` is exact (all True unless var="screen").
+        var_exact: (...) bool, where ``var`` is exact (all True unless var="screen", "fast"
+            or "local"); elsewhere ``var`` is an upper bound of the exact variance (the prior
+            variance or a local variance), except for var="fast"'s float32 solves.
+        mean_err: (...) a bound on |mean - float64 mean| (0 where the mean is float64), or None
+            (all float64).
     """
 
     mean: torch.Tensor
@@ -147,6 +191,54 @@ class Posterior:
     grad: torch.Tensor | None = None
     upper: torch.Tensor | None = None
     var_exact: torch.Tensor | None = None
+    mean_err: torch.Tensor | None = None
+
+    def reshaped(self, lead: torch.Size, dtype: torch.dtype) -> Posterior:
+        """This posterior of flat (M,) queries with the leading shape ``lead``, floats in ``dtype``."""
+
+        def f(t: torch.Tensor | None, tail: tuple[int, ...] = ()) -> torch.Tensor | None:
+            return None if t is None else t.reshape(*lead, *tail).to(dtype)
+
+        return Posterior(
+            mean=f(self.mean), var=f(self.var), grad=f(self.grad, (3,)), upper=f(self.upper),
+            var_exact=None if self.var_exact is None else self.var_exact.reshape(lead),
+            mean_err=f(self.mean_err),
+        )
+
+
+class _Threads:
+    """Sets torch's intra-op threads to ``n`` inside the block (n = 0: leaves them)."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.old = n, 0
+
+    def __enter__(self) -> None:
+        if self.n:
+            self.old = torch.get_num_threads()
+            torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc: object) -> None:
+        if self.n:
+            torch.set_num_threads(self.old)
+
+
+def _part1by2(v: torch.Tensor) -> torch.Tensor:
+    """Spread the low 21 bits of v (int64) to every third bit (for Morton codes)."""
+    v = v & 0x1FFFFF
+    v = (v | (v << 32)) & 0x1F00000000FFFF
+    v = (v | (v << 16)) & 0x1F0000FF0000FF
+    v = (v | (v << 8)) & 0x100F00F00F00F00F
+    v = (v | (v << 4)) & 0x10C30C30C30C30C3
+    return (v | (v << 2)) & 0x1249249249249249
+
+
+def _morton_order(q: torch.Tensor) -> torch.Tensor:
+    """A permutation (m,) of the points q (m, 3) along a Morton (Z-order) curve."""
+    lo = q.min(0).values
+    span = float((q.max(0).values - lo).max()) or 1.0
+    ijk = ((q - lo) * ((2**21 - 1) / span)).long().clamp_(0, 2**21 - 1)
+    code = _part1by2(ijk[:, 0]) | (_part1by2(ijk[:, 1]) << 1) | (_part1by2(ijk[:, 2]) << 2)
+    return torch.argsort(code)
 
 
 class _HyperGP(gpytorch.models.ExactGP):
@@ -183,6 +275,8 @@ class _Cache:
     lengthscale: float
     outputscale: float
     noise: float
+    #: the diagonal actually added to s2 K_u (noise plus any jitter of the factorisation)
+    diag: float = 0.0
     #: obstacle sets keyed by use_uncertainty, computed once per update
     obstacles: dict[bool, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
     # --- the fused query path (see kernels.matern_unit), built once per factorisation
@@ -197,6 +291,12 @@ class _Cache:
     alpha_s: torch.Tensor | None = None
     #: (N, 4) (s2 h0 / l^2) [alpha (x - c), alpha]: G = h @ grad_op, grad = G[:, :3] - (q - c) G[:, 3]
     grad_op: torch.Tensor | None = None
+    #: float32 operands of GPIS._residual32, made on first use: (3, N) scaled centred training
+    #: coordinates, (N, 2) [s2 alpha, |s2 alpha|], the largest |coordinate|, ||s2 alpha||_1
+    x32: torch.Tensor | None = None
+    w32: torch.Tensor | None = None
+    r32: float = 0.0
+    alpha_l1: float = 0.0
 
     def __post_init__(self) -> None:
         nu = self.nu
@@ -252,6 +352,7 @@ class GPIS:
         self._work: torch.Tensor | None = None
         self.z = self.cfg.z
         self.last_loss = float("nan")
+        self._fit_gen = torch.Generator().manual_seed(self.cfg.fit_seed)
 
     # ------------------------------------------------------------------ data
 
@@ -290,6 +391,12 @@ class GPIS:
         n = len(self.data)
         if steps > 0 and n >= self.cfg.min_fit_points:
             x, y = self.data.points, self._residual()
+            if 0 < self.cfg.fit_subset < n:
+                # the refit's gradient from a random subset (an approximation: the hyperparameters
+                # steer the posterior, which itself is always exact on all points)
+                sub = torch.randperm(n, generator=self._fit_gen)[: self.cfg.fit_subset].sort().values
+                sub = sub.to(x.device)
+                x, y = x[sub], y[sub]
             if self._hyper is None:
                 self._hyper = _HyperGP(x, y, self.cfg).to(device=self.device, dtype=torch.float64)
                 self._opt = torch.optim.Adam(self._hyper.parameters(), lr=self.cfg.fit_lr)
@@ -340,10 +447,12 @@ class GPIS:
         k, _ = matern_unit(aug_query(xc, scale) @ aug_train(xc, scale).T, self.cfg.nu)
         k.mul_(self.outputscale).diagonal().add_(self.noise)
         chol, info = torch.linalg.cholesky_ex(k)
+        diag = self.noise
         if int(info) != 0:
             # duplicated points with tiny noise: add jitter progressively
             for jitter in (1e-10, 1e-8, 1e-6):
                 k.diagonal().add_(jitter * self.outputscale)
+                diag += jitter * self.outputscale
                 chol, info = torch.linalg.cholesky_ex(k)
                 if int(info) == 0:
                     break
@@ -351,7 +460,7 @@ class GPIS:
                 raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
         alpha = torch.cholesky_solve(self._residual().unsqueeze(-1), chol).squeeze(-1)
         self._cache = _Cache(
-            x, chol, alpha, None, self.cfg.nu, self.lengthscale, self.outputscale, self.noise
+            x, chol, alpha, None, self.cfg.nu, self.lengthscale, self.outputscale, self.noise, diag
         )
 
     def _ready(self) -> _Cache | None:
@@ -381,8 +490,8 @@ class GPIS:
         x = torch.as_tensor(x)
         if x.shape[-1:] != (3,):
             raise ValueError(f"queries must have shape (..., 3), got {tuple(x.shape)}")
-        if var not in ("none", "screen", "fast", "all"):
-            raise ValueError(f"var must be 'none', 'screen', 'fast' or 'all', got {var!r}")
+        if var not in _VAR_MODES:
+            raise ValueError(f"var must be one of {_VAR_MODES}, got {var!r}")
         out_dtype = x.dtype if x.is_floating_point() else torch.float64
         lead = x.shape[:-1]
         q = x.reshape(-1, 3).to(device=self.device, dtype=torch.float64)  # (M, 3)
@@ -390,6 +499,10 @@ class GPIS:
             raise ValueError("queries contain NaN or infinite values")
         m_total = q.shape[0]
         cache = self._ready()
+        if cache is not None and self._tiered(var):
+            return self._posterior_tiered(q, var, grad, cache).reshaped(lead, out_dtype)
+        if var == "local":  # no data: the prior everywhere, which is exact
+            var = "all"
         s2 = self.outputscale
         mean = self.prior(q).to(torch.float64)
         g = torch.zeros(m_total, 3, dtype=torch.float64, device=self.device) if grad else None
@@ -439,6 +552,196 @@ class GPIS:
             post.upper = (mean + self.z * v.sqrt()).reshape(lead).to(out_dtype)
             post.var_exact = exact.reshape(lead)
         return post
+
+    # ------------------------------------------------------------------ speed paths (rope)
+
+    def _tiered(self, var: str) -> bool:
+        """Whether a query takes :meth:`_posterior_tiered` (only through the opt-in options)."""
+        if var == "local":
+            return True
+        return var == "screen" and (self.cfg.mean_precision == "float32" or self.cfg.screen == "bounds")
+
+    def _threads(self) -> _Threads:
+        return _Threads(self.cfg.chunk_threads)
+
+    def _posterior_tiered(self, q: torch.Tensor, var: VarMode, grad: bool, cache: _Cache) -> Posterior:
+        """var="screen" (with mean_precision="float32" or screen="bounds") or "local" at (M, 3)
+        float64 queries; outputs (M,) float64.
+
+        1. The mean of every query: float64 (with the gradient when asked), or float32 kernel rows
+           with an a-priori error bound ``eps`` (:meth:`_residual32`, mean_precision="float32").
+        2. Every query whose bound does not prove ``mu > t = max(-Z, 0) sigma_max`` (it cannot
+           fire) or, with screen="bounds", ``mu + Z sigma_max <= 0`` (it fires with any variance)
+           gets its float64 mean (kernel rows recomputed in batches).
+        3. screen="bounds" (Z > 0): a candidate (mu <= t) with ``mu + Z sigma_max <= 0`` fires
+           whatever its variance; then the local variance (an upper bound) decides the candidates
+           with ``mu + Z sigma_loc <= 0``. Only the rest get exact float64 solves, batched.
+           screen="mean": every candidate is solved exactly (the dense path's rule).
+        4. var="local": every query without an exact variance gets its local variance.
+        The collision indicator mu + Z sigma <= 0 is the exact float64 one at every query.
+        """
+        cfg, s2, z = self.cfg, cache.outputscale, self.z
+        m = q.shape[0]
+        thr = max(-z, 0.0) * math.sqrt(s2)
+        use32 = cfg.mean_precision == "float32" and not grad
+        g = None
+        if use32:
+            with self._threads():
+                res, eps = self._residual32(q, cache)
+            mean = self.prior(q).to(torch.float64) + res
+            need = mean - eps <= thr
+            if cfg.screen == "bounds" and z > 0:
+                # fires whatever its variance and its float32 rounding: not near the threshold
+                need &= mean + eps + z * math.sqrt(s2) > 0
+            recheck = torch.nonzero(need).squeeze(-1)
+            if recheck.numel():
+                with self._threads():
+                    mean[recheck] = self._mean64(q[recheck], cache)
+                eps[recheck] = 0.0
+        else:
+            base = self.posterior(q, var="none", grad=grad)
+            mean, g = base.mean, base.grad
+            eps = None
+        cand = mean <= thr
+        bounds = cfg.screen == "bounds" and z > 0
+        v = torch.full((m,), s2, dtype=torch.float64, device=q.device)
+        exact = cand.clone()
+        if bounds:
+            exact &= mean + z * math.sqrt(s2) > 0  # the rest fire with any variance
+        if var == "local":
+            v = self._local_var(q, cache)
+        elif bounds and exact.any():
+            idx = torch.nonzero(exact).squeeze(-1)
+            v[idx] = self._local_var(q[idx], cache)
+        if bounds:
+            # the local variance is an upper bound: where it already gives mu + Z sigma <= 0, the
+            # exact variance would too (a relative margin covers its rounding)
+            exact &= mean + z * (v * (1 + 1e-9) + 1e-12 * s2).sqrt() > 0
+        idx = torch.nonzero(exact).squeeze(-1)
+        if idx.numel():
+            v[idx] = self._exact_var_rows(q[idx], cache)
+        post = Posterior(mean=mean, grad=g)
+        post.var = v
+        post.upper = mean + z * v.sqrt()
+        post.var_exact = exact
+        if eps is not None:
+            post.mean_err = eps
+        return post
+
+    def _residual32(self, q: torch.Tensor, cache: _Cache) -> tuple[torch.Tensor, torch.Tensor]:
+        """The GP part of the mean, ``k(q, X) alpha``, from float32 kernel rows, and a bound
+        ``eps`` (M,) on its distance from the exact value. Float64 out.
+
+        Differences are taken coordinate-wise (not the matmul form, whose cancellation near data
+        points is too large in float32) on scaled, centred coordinates; with u = 2^-24, R the
+        largest |coordinate| and a the scaled distance, the float32 distance errs by at most
+        3.5 u (R + a), the kernel value k_u (k_u(a) <= 1, |dk_u/da| <= k_u for nu 0.5 / 1.5 /
+        2.5) by 1.01 k_u 3.5 u (R + a) + 8 u k_u, and the N-term float32 dot product by
+        N u / (1 - N u) of the sum of |terms|. With S = sum_j |s2 alpha_j| k_u(q, x_j) (the second
+        column of the same product) and a k_u(a) <= 1.5:
+
+            |error| <= (N u / (1 - N u) + 10 u + 3.6 u R) S + 5.3 u ||s2 alpha||_1,
+
+        which is doubled for safety (tests/gpis/test_speed_paths.py checks it on problems where
+        the float64 mean is known).
+        """
+        n = cache.x.shape[0]
+        if cache.x32 is None:
+            xs = (cache.x - cache.centre) * cache.scale
+            cache.x32 = xs.to(torch.float32).T.contiguous()  # (3, N)
+            cache.w32 = torch.stack([cache.alpha_s, cache.alpha_s.abs()], -1).to(torch.float32)
+            cache.r32 = float(xs.abs().max())
+            cache.alpha_l1 = float(cache.alpha_s.abs().sum())
+        qs = (q - cache.centre) * cache.scale
+        r = max(cache.r32, float(qs.abs().max())) if q.shape[0] else cache.r32
+        q32 = qs.to(torch.float32)
+        out = torch.empty(q.shape[0], 2, dtype=torch.float32, device=q.device)
+        xt = cache.x32
+        step = self._chunk(n)
+        for lo in range(0, q.shape[0], step):
+            qc = q32[lo : lo + step]
+            d = qc[:, 0:1] - xt[0]
+            a2 = d * d
+            for c in (1, 2):
+                torch.sub(qc[:, c : c + 1], xt[c], out=d)
+                a2.addcmul_(d, d)
+            ku, _ = matern_unit(a2, self.cfg.nu)
+            torch.mm(ku, cache.w32, out=out[lo : lo + step])
+        res = out[:, 0].to(torch.float64)
+        gamma = n * _U32 / (1 - n * _U32)
+        eps = out[:, 1].to(torch.float64).mul_(2.0 * 1.02 * (gamma + 10 * _U32 + 3.6 * _U32 * r))
+        eps.add_(2.0 * 5.3 * _U32 * cache.alpha_l1)
+        return res, eps
+
+    def _rows64(self, q: torch.Tensor, cache: _Cache):
+        """Batches (lo, hi, k_u) of float64 unit kernel rows (b, N) of the queries q (m, 3)."""
+        n = cache.x.shape[0]
+        step = max(256, self.cfg.recheck_elems // n)
+        for lo in range(0, q.shape[0], step):
+            hi = min(lo + step, q.shape[0])
+            a2 = aug_query(q[lo:hi] - cache.centre, cache.scale) @ cache.x_aug.T
+            ku, _ = matern_unit(a2, self.cfg.nu)
+            yield lo, hi, ku
+
+    def _mean64(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
+        """The float64 posterior mean (m,) at q (m, 3), prior included."""
+        mean = self.prior(q).to(torch.float64)
+        for lo, hi, ku in self._rows64(q, cache):
+            mean[lo:hi] += ku @ cache.alpha_s
+        return mean
+
+    def _exact_var_rows(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
+        """The exact float64 variance (m,) at q (m, 3): triangular solves of a few hundred
+        right-hand sides per call (the batches of :meth:`_rows64`)."""
+        v = torch.empty(q.shape[0], dtype=torch.float64, device=q.device)
+        for lo, hi, ku in self._rows64(q, cache):
+            v[lo:hi] = self._solve_var(ku, cache)
+        return v
+
+    def _local_var(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
+        """An upper bound (m,) of the exact latent variance at q (m, 3): the variance given only
+        the ``local_points`` training points nearest each block of ``local_block`` queries
+        (queries sorted along a Morton curve so that a block is compact). Conditioning on a
+        subset of the data never lowers the variance, so this is >= the exact variance (in exact
+        arithmetic; a jitter added to a singular local matrix only raises it)."""
+        m, n = q.shape[0], cache.x.shape[0]
+        if m == 0:
+            return torch.empty(0, dtype=torch.float64, device=q.device)
+        p = min(self.cfg.local_points, n)
+        b = self.cfg.local_block
+        s2, scale, nu = cache.outputscale, cache.scale, self.cfg.nu
+        order = _morton_order(q)
+        nb = -(-m // b)
+        pad = torch.cat([order, order[-1:].expand(nb * b - m)])
+        out = torch.empty(nb * b, dtype=torch.float64, device=q.device)
+        # blocks in groups that keep the (g, p, p) local matrices near recheck_elems values
+        group = max(1, self.cfg.recheck_elems // (p * p))
+        xc_all = cache.x - cache.centre
+        for g0 in range(0, nb, group):
+            g1 = min(g0 + group, nb)
+            qb = q[pad[g0 * b : g1 * b]].view(g1 - g0, b, 3)  # (g, b, 3)
+            cen = qb.mean(1)  # (g, 3)
+            d2 = torch.cdist(cen - cache.centre, xc_all)  # (g, N)
+            nbr = d2.topk(p, dim=1, largest=False).indices  # (g, p)
+            xs = cache.x[nbr] - cen[:, None]  # (g, p, 3), centred on the block
+            qq = qb - cen[:, None]
+            kss, _ = matern_unit(aug_query(xs, scale) @ aug_train(xs, scale).transpose(1, 2), nu)
+            kss.mul_(s2).diagonal(dim1=1, dim2=2).add_(cache.diag)
+            chol, info = torch.linalg.cholesky_ex(kss)
+            for jitter in (1e-10, 1e-8, 1e-6):
+                bad = info != 0
+                if not bool(bad.any()):
+                    break
+                kss[bad] += jitter * s2 * torch.eye(p, dtype=kss.dtype, device=kss.device)
+                chol[bad], info[bad] = torch.linalg.cholesky_ex(kss[bad])
+            if bool((info != 0).any()):
+                raise RuntimeError("a local GPIS kernel matrix is not positive definite even with jitter")
+            kq, _ = matern_unit(aug_query(qq, scale) @ aug_train(xs, scale).transpose(1, 2), nu)  # (g, b, p)
+            w = torch.linalg.solve_triangular(chol, kq.transpose(1, 2).mul_(s2), upper=False)  # (g, p, b)
+            out[g0 * b : g1 * b] = (s2 - w.square_().sum(1)).clamp_min_(0.0).reshape(-1)
+        v = torch.empty(m, dtype=torch.float64, device=q.device)
+        v[order] = out[:m]
+        return v
 
     def _workspace(self, numel: int) -> torch.Tensor:
         """A float64 buffer of at least ``numel`` elements, kept between queries (a fresh one

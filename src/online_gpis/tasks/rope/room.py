@@ -43,6 +43,9 @@ def rope_gpis_config() -> GPISConfig:
         lengthscale_init=0.06, lengthscale_bounds=(0.02, 0.5),
         outputscale_init=0.5, outputscale_bounds=(0.05, 2.0),
         noise_init=1e-3, noise_bounds=(1e-6, 0.05),
+        # rope-scale speed (docs/gpis.md): decisions (J_c's set, O) stay exact; the refit's
+        # gradient comes from a random 750-point subset (an approximation of the steering only)
+        mean_precision="float32", screen="bounds", local_points=64, fit_subset=750,
     )
 
 
@@ -60,7 +63,8 @@ def default_config(task: str, method: str) -> TaskDefaults:
             samples=300, horizon=25, lambda_=0.1, noise_sigma=(0.001,) * 6,
             u_min=(-lim,) * 6, u_max=(lim,) * 6,
         ),
-        cost=CostConfig(alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5),
+        # J_e's variance "local": an upper bound of the exact one (docs/gpis.md)
+        cost=CostConfig(alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5, exploration_var="local"),
         tampc=TAMPCConfig(),
         max_steps=env.max_steps,
         env={k: v for k, v in to_dict(env).items() if k != "max_steps"},
