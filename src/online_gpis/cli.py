@@ -5,6 +5,10 @@
     online-gpis table results/peg                                Table I (Markdown + CSV)
     online-gpis figures results/peg                              comparison plots
     online-gpis config --task peg-u --method gpis                print the resolved config
+
+Bad input (an unknown task, a bad ``--set`` value, a layout that fails validation, a device
+this machine lacks, an ``--out`` that cannot be created, a damaged results folder) ends the
+command with one line on stderr, exit status 2, and nothing written.
 """
 
 from __future__ import annotations
@@ -33,13 +37,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     from online_gpis.experiments.run import make_config, run_episode
 
     overrides = list(args.overrides)
-    if args.layout:
+    if args.layout is not None:
         overrides.append(f"layout={args.layout}")
-    if args.max_steps:
+    if args.max_steps is not None:
         overrides.append(f"max_steps={args.max_steps}")
     cfg = make_config(args.task, args.method, args.seed, overrides)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) / f"{stamp}-{cfg.task}-{cfg.method}-s{cfg.seed}"
+    # run_episode creates `out` only once the device, task (layout, env options) and controller
+    # have been built: bad input leaves nothing on disk
     summary = run_episode(cfg, out, progress=not args.quiet)
     verdict = "SUCCESS" if summary["success"] else "FAILURE"
     print(
@@ -65,26 +71,40 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from online_gpis.experiments.sweep import make_trials, run_sweep
     from online_gpis.experiments.table import write_table
 
+    if args.trials < 1:
+        raise ConfigError(f"--trials must be >= 1, got {args.trials}")
+    if args.first_seed < 0:
+        raise ConfigError(f"--first-seed must be >= 0, got {args.first_seed}")
+    if not _split(args.tasks) or not _split(args.methods):
+        raise ConfigError("--tasks and --methods each need at least one name")
     trials = make_trials(
         _split(args.tasks), _split(args.methods), range(args.first_seed, args.first_seed + args.trials),
         overrides=tuple(args.overrides),
     )
     rows = run_sweep(
         trials, args.out, executor=args.executor, workers=args.workers, address=args.address,
-        progress=not args.quiet,
+        progress=not args.quiet, retry_errors=args.retry_errors,
     )
     n_err = sum(1 for r in rows if r.get("status") == "error")
-    print(f"{len(rows)} trials finished in {args.out} ({n_err} errors)")
+    hint = "; --retry-errors runs them again" if n_err and not args.retry_errors else ""
+    print(f"{len(rows)} trials finished in {args.out} ({n_err} errors{hint})")
     print(write_table(args.out))
     return 0
 
 
 def cmd_table(args: argparse.Namespace) -> int:
-    from online_gpis.experiments.table import write_table
+    from online_gpis.experiments.table import TRIALS_CSV, collect, write_table, write_trials_csv
 
-    if not Path(args.results).is_dir():
-        raise ConfigError(f"results folder {args.results} does not exist")
-    print(write_table(args.results))
+    results = Path(args.results)
+    if not results.is_dir():
+        raise ConfigError(f"results folder {results} does not exist")
+    rows = collect(results, write_csv=False)  # damaged trials: one line naming them, no files
+    if not rows:
+        raise ConfigError(
+            f"no finished trials under {results} (a sweep writes <task>/<method>/seed-NNN/summary.json)"
+        )
+    write_trials_csv(rows, results / TRIALS_CSV)
+    print(write_table(results, rows))
     return 0
 
 
@@ -95,7 +115,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
     results = Path(args.results)
     if not results.is_dir():
         raise ConfigError(f"results folder {results} does not exist")
-    rows = collect(results)
+    rows = collect(results, write_csv=False)  # figures write images only
     if not rows:
         raise ConfigError(f"no finished trials under {results}")
     path = plot_comparison(rows, results / "comparison.png")
@@ -154,6 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--retry-errors", action="store_true",
+        help="also run again the trials that finished with status error (a resume redoes "
+        "unfinished and damaged trials always, and keeps error trials without this flag)",
+    )
     _add_common(p)
     p.set_defaults(func=cmd_sweep)
 
@@ -180,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, ValueError, FileNotFoundError) as e:
+    except (ConfigError, ValueError, OSError) as e:  # OSError: names its path (e.filename)
         print(f"online-gpis {args.command}: error: {e}", file=sys.stderr)
         return 2
 

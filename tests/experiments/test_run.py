@@ -89,3 +89,45 @@ def test_figures_redraws_a_chosen_trial_from_its_folder(tmp_path, capsys):
     assert a.shape == b.shape and np.abs(a - b).max() < 0.02
     assert main(["figures", str(res), "--trial", "point/gpis/seed-009"]) == 2
     assert "no finished trial 'point/gpis/seed-009'" in capsys.readouterr().err
+
+
+def test_bad_input_writes_no_run_folder(tmp_path):
+    """The run folder appears only once device, task and controller have been built."""
+    cfg = make_config("point", "gpis", 0, ["gpis.prior=voxel", "max_steps=2", "figure=false"])
+    with pytest.raises(ValueError, match="has no camera"):
+        run_episode(cfg, tmp_path / "a", progress=False)
+    with pytest.raises(ConfigError, match="not a device name"):
+        make_config("point", "gpis", 0, ["device=cuda:x"])
+    assert not (tmp_path / "a").exists()
+
+
+def test_sweep_grid_check_builds_each_cell_once(monkeypatch):
+    from types import SimpleNamespace
+
+    from online_gpis.experiments import run
+
+    seen = []
+    monkeypatch.setattr(run, "check_run", lambda cfg, devices=True: seen.append((cfg.task, cfg.method)))
+    specs = [SimpleNamespace(task="point", method=m, seed=s, overrides=("max_steps=3",))
+             for s in range(4) for m in ("gpis", "tampc")]
+    run.validate_trials(specs)
+    assert seen == [("point", "gpis"), ("point", "tampc")]
+    with pytest.raises(ConfigError, match="^point/gpis: .*zeta"):
+        bad = SimpleNamespace(task="point", method="gpis", seed=0, overrides=("gpis.zeta=2",))
+        run.validate_trials([bad])
+
+
+def test_device_must_exist_here(monkeypatch):
+    import torch
+
+    from online_gpis.experiments.run import check_device
+
+    assert check_device("cpu").type == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    assert check_device("cuda:0").index == 0 and check_device("cuda").type == "cuda"
+    with pytest.raises(ConfigError, match=r"'cuda:7', but this machine has 1 CUDA device\(s\)"):
+        check_device("cuda:7")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ConfigError, match="CUDA is not available"):
+        check_device("cuda:0")

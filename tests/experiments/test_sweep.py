@@ -23,7 +23,7 @@ from online_gpis.experiments.sweep import (
     resolve_trial_fn,
     run_sweep,
 )
-from online_gpis.experiments.table import collect
+from online_gpis.experiments.table import DamagedTrials, collect
 
 # Summary fields that legitimately differ between otherwise identical runs.
 VOLATILE = {"wall_s", "finished_at", "host", "pid"}
@@ -186,7 +186,7 @@ def test_crash_recorded_and_sweep_continues(tmp_path: Path) -> None:
     d = tmp_path / "rope/gpis/seed-001"
     assert "boom" in (d / "error.txt").read_text()
     assert json.loads((d / "summary.json").read_text())["status"] == "error"
-    # An error is finished: it is not retried.
+    # An error is finished: it is not retried (unless retry_errors, see below).
     run_sweep(trials, tmp_path, trial_fn=crashing_trial, progress=False)
     assert sum(calls_by_key(tmp_path).values()) == 3
 
@@ -408,3 +408,78 @@ def test_unknown_executor(tmp_path: Path) -> None:
             [TrialSpec("peg-t", "gpis", 0)], tmp_path, trial_fn=counting_trial,
             executor="dask", progress=False,
         )
+
+
+def test_resume_redoes_damaged_trials_only(tmp_path: Path) -> None:
+    trials = make_trials(["peg-t"], ["gpis"], 3)
+    run_sweep(trials, tmp_path, trial_fn=counting_trial, progress=False)
+    s = json.loads((tmp_path / "peg-t/gpis/seed-000/summary.json").read_text())
+    assert set(s["files"]) == {"config.json", "steps.csv"}  # the folder can check itself
+    steps = tmp_path / "peg-t/gpis/seed-000/steps.csv"
+    steps.write_text(steps.read_text()[:20])  # truncated
+    (tmp_path / "peg-t/gpis/seed-001/summary.json").write_text('{"task": "peg-t", ')
+    cfg = tmp_path / "peg-t/gpis/seed-002/config.json"
+    cfg.write_text(cfg.read_text().replace("peg-t", "peg-u"))  # same size, other content
+    with pytest.raises(DamagedTrials) as e:
+        collect(tmp_path)
+    assert len(e.value.damaged) == 3 and "seed-000: steps.csv has 20 bytes" in str(e.value)
+    assert "seed-002: config.json does not match its checksum" in str(e.value)
+    lines: list[str] = []
+    rows = run_sweep(trials, tmp_path, trial_fn=counting_trial, progress=False, report=lines.append)
+    assert len(lines) == 3 and all(ln.startswith("sweep: redoing damaged trial ") for ln in lines)
+    assert calls_by_key(tmp_path) == {("peg-t", "gpis", s): 2 for s in range(3)}
+    assert [r["status"] for r in rows] == ["ok"] * 3 and len(collect(tmp_path)) == 3
+    assert not list(tmp_path.glob("*/*/.tmp-*"))
+    meta = json.loads((tmp_path / SWEEP_JSON).read_text())
+    assert len(meta["invocations"][-1]["redone_damaged"]) == 3
+
+
+def test_retry_errors_reruns_only_error_trials(tmp_path: Path) -> None:
+    trials = make_trials(["rope"], ["gpis"], 3)
+    run_sweep(trials, tmp_path, trial_fn=crashing_trial, progress=False)
+    rows = run_sweep(trials, tmp_path, trial_fn=counting_trial, progress=False, retry_errors=True)
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    assert calls_by_key(tmp_path) == {("rope", "gpis", 0): 1, ("rope", "gpis", 1): 2, ("rope", "gpis", 2): 1}
+    assert not (tmp_path / "rope/gpis/seed-001/error.txt").exists()
+    assert not list(tmp_path.glob("*/*/.tmp-*"))
+
+
+def _validated_trial(spec: TrialSpec, out_dir: Path) -> dict:
+    return _write_trial(spec, out_dir)
+
+
+def _refuse_seed_2(trials, devices: bool = True) -> None:
+    if any(t.seed == 2 for t in trials):
+        raise ConfigError("seed 2 is refused")
+
+
+_validated_trial.validate = _refuse_seed_2  # type: ignore[attr-defined]
+
+
+def test_grid_is_validated_before_anything_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "res"
+    with pytest.raises(ConfigError, match="seed 2 is refused"):
+        run_sweep(make_trials(["a"], ["m"], 3), out, trial_fn=_validated_trial, progress=False)
+    assert not out.exists()
+    run_sweep(make_trials(["a"], ["m"], 2), out, trial_fn=_validated_trial, progress=False)
+    assert len(collect(out)) == 2
+
+
+def test_a_second_sweep_on_a_locked_folder(tmp_path: Path) -> None:
+    import fcntl
+
+    from online_gpis.experiments.sweep import SweepBusy
+
+    with (tmp_path / ".sweep.lock").open("w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(SweepBusy, match="another sweep is running"):
+            run_sweep([TrialSpec("a", "m", 0)], tmp_path, trial_fn=counting_trial, progress=False)
+    assert issubclass(SweepBusy, ConfigError) and issubclass(SweepBusy, RuntimeError)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".sweep.lock"]
+
+
+def test_damaged_sweep_json_is_named(tmp_path: Path) -> None:
+    run_sweep([TrialSpec("a", "m", 0)], tmp_path, trial_fn=counting_trial, progress=False)
+    (tmp_path / SWEEP_JSON).write_text('{"trials": [')
+    with pytest.raises(ConfigError, match=f"{tmp_path / SWEEP_JSON} is damaged"):
+        run_sweep([TrialSpec("a", "m", 0)], tmp_path, trial_fn=counting_trial, progress=False)

@@ -132,3 +132,35 @@ def test_collect_and_write_table(tmp_path: Path) -> None:
         table = list(csv.DictReader(f))
     assert table[0]["task"] == "peg-u" and table[0]["n_errors"] == "3"
     assert float(table[0]["paper_success"]) == 0.93
+
+
+def test_footnote_says_what_success_is() -> None:
+    md = format_markdown(make_table(_rows()))
+    assert "Success: fraction of the trials without error that reached the goal" in md
+    assert "finished without error, with" not in md
+
+
+def test_load_trial_checks_the_files_its_summary_lists(tmp_path: Path) -> None:
+    from online_gpis.experiments.table import DamagedTrial, file_manifest, load_trial
+
+    d = tmp_path / "t"
+    (d / "media").mkdir(parents=True)
+    (d / "steps.csv").write_text("t,x0\n1,0.5\n2,0.7\n")
+    (d / "figure.png").write_bytes(b"png")  # derived: not listed
+    (d / "media" / "episode.mp4").write_bytes(b"mp4")
+    files = file_manifest(d)
+    assert set(files) == {"steps.csv"} and files["steps.csv"]["bytes"] == 17
+    (d / "summary.json").write_text(json.dumps({"success": True, "steps": 2, "files": files}))
+    assert load_trial(d)["steps"] == 2
+    (d / "figure.png").write_bytes(b"redrawn")  # figures may be redrawn
+    assert load_trial(d) is not None
+    assert load_trial(tmp_path / "missing") is None
+    (d / "steps.csv").write_text("t,x0\n1,0.5\n2,0.8\n")
+    with pytest.raises(DamagedTrial, match="steps.csv does not match its checksum"):
+        load_trial(d)
+    (d / "steps.csv").unlink()
+    with pytest.raises(DamagedTrial, match="steps.csv is missing"):
+        load_trial(d)
+    (d / "summary.json").write_text("[1, 2]")
+    with pytest.raises(DamagedTrial, match="holds list"):
+        load_trial(d)

@@ -1,9 +1,10 @@
-"""D_max removal: hand-computed expectations."""
+"""D_max removal: hand-computed expectations; whole-batch validation (nothing stored on error)."""
 
+import numpy as np
 import pytest
 import torch
 
-from online_gpis.gpis.data import GPISData
+from online_gpis.gpis.data import LABEL_LIMIT, POINT_LIMIT_M, GPISData
 
 
 def test_removes_labels_closest_to_the_mean():
@@ -49,3 +50,65 @@ def test_pinned_points_are_kept():
 def test_bad_capacity():
     with pytest.raises(ValueError, match="capacity"):
         GPISData(0)
+
+
+def test_capacity_must_be_an_integer():
+    with pytest.raises(ValueError, match="integer >= 1, got 2.5"):
+        GPISData(2.5)
+    with pytest.raises(ValueError, match="integer"):
+        GPISData(True)
+    assert GPISData(np.int64(3)).capacity == 3
+
+
+@pytest.mark.parametrize(
+    ("points", "labels", "match"),
+    [
+        ([[1e10, 0.0, 0.0]], [1.0], r"point 1 \[10000000000.0, 0.0, 0.0\] lies outside \|x\| <= 1000 m"),
+        ([[0.0, 0.0, -1e154]], [1.0], "outside"),
+        ([[0.0, 0.0, 0.0], [0.0, 1001.0, 0.0]], [1.0, 1.0], r"point 2 .* \(1 such points"),
+        ([[0.0, 0.0, 0.0]], [1e4], r"label 1 = 10000 lies outside \[-1000, 1000\]"),
+        ([[0.0, float("nan"), 0.0]], [1.0], "NaN or infinite"),
+    ],
+)
+def test_batch_checked_whole_before_anything_is_stored(points, labels, match):
+    d = GPISData(10)
+    d.add(torch.rand(3, 3), torch.tensor([1.0, -1.0, 0.0]))
+    state = {k: v.clone() for k, v in d.state_dict().items()}
+    pts = torch.tensor([[0.1, 0.1, 0.1]] + points, dtype=torch.float64)  # a good point first
+    lab = torch.tensor([0.5] + labels, dtype=torch.float64)
+    with pytest.raises(ValueError, match="^add: .*" + match):
+        d.add(pts, lab)
+    with pytest.raises(ValueError, match="^update: "):
+        d.add(pts, lab, what="update")
+    assert all(torch.equal(state[k], v) for k, v in d.state_dict().items())
+    assert d._counter == 3
+    d.add(torch.tensor([[POINT_LIMIT_M, -POINT_LIMIT_M, 0.0]]), torch.tensor([LABEL_LIMIT]))  # edges
+    assert len(d) == 4
+
+
+def test_snapshot_restore():
+    d = GPISData(3)
+    d.add(torch.rand(2, 3), torch.tensor([0.0, 1.0]))
+    snap, before = d.snapshot(), {k: v.clone() for k, v in d.state_dict().items()}
+    d.add(torch.rand(3, 3), torch.tensor([0.0, 1.0, -1.0]))
+    d.restore(snap)
+    assert all(torch.equal(before[k], v) for k, v in d.state_dict().items())
+    assert d.n_removed == 0 and d._counter == 2
+
+
+def test_gpis_update_refuses_extreme_points_and_stays_usable():
+    from online_gpis.gpis.model import GPIS, GPISConfig
+
+    g = GPIS(GPISConfig())
+    gen = torch.Generator().manual_seed(0)
+    g.seed_goals(torch.tensor([[0.0, 0.2, 0.1]], dtype=torch.float64))
+    g.update(torch.rand(6, 3, generator=gen, dtype=torch.float64) * 0.3,
+             torch.rand(6, generator=gen, dtype=torch.float64) * 2 - 1)
+    q = torch.rand(5, 3, generator=gen, dtype=torch.float64) * 0.3
+    before = g.posterior(q, var="all")
+    for r in (1e10, 1e154):
+        with pytest.raises(ValueError, match="^update: point 0"):
+            g.update(torch.tensor([[r, 0.0, 0.0]], dtype=torch.float64), torch.ones(1, dtype=torch.float64))
+    assert len(g) == 7
+    after = g.posterior(q, var="all")
+    assert torch.equal(before.mean, after.mean) and torch.equal(before.var, after.var)

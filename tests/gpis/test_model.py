@@ -373,3 +373,35 @@ def test_kept_workspace_survives_inference_mode_and_grad_queries():
     post = g.posterior(qg, var="fast", grad=True)
     assert not post.mean.requires_grad and post.grad.shape == (300, 3)
     torch.testing.assert_close(post.var, ref["fast"].var, rtol=0, atol=0)
+
+
+def test_update_rolls_back_when_the_refit_fails(monkeypatch):
+    g = GPIS(GPISConfig())
+    gen = torch.Generator().manual_seed(0)
+    g.seed_goals(torch.tensor([[0.0, 0.2, 0.1]]))
+    for _ in range(3):
+        g.update(torch.rand(5, 3, generator=gen, dtype=torch.float64) * 0.3,
+                 torch.rand(5, generator=gen, dtype=torch.float64) * 2 - 1)
+    q = torch.rand(20, 3, generator=gen, dtype=torch.float64) * 0.3
+    before = g.posterior(q, var="all")
+    state = {k: v.clone() for k, v in g.data.state_dict().items()}
+    params = [p.detach().clone() for p in g._hyper.parameters()]
+
+    def boom(self):
+        raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
+
+    monkeypatch.setattr(GPIS, "factorize", boom)
+    with pytest.raises(RuntimeError, match="positive definite"):
+        g.update(torch.rand(4, 3, generator=gen, dtype=torch.float64) * 0.3, torch.zeros(4))
+    monkeypatch.undo()
+    assert all(torch.equal(state[k], v) for k, v in g.data.state_dict().items())
+    assert all(torch.equal(a, b.detach()) for a, b in zip(params, g._hyper.parameters(), strict=True))
+    after = g.posterior(q, var="all")
+    assert torch.equal(before.mean, after.mean) and torch.equal(before.var, after.var)
+
+
+def test_d_max_must_be_an_integer():
+    from online_gpis.config import ConfigError
+
+    with pytest.raises(ConfigError, match="d_max must be an integer"):
+        GPISConfig(d_max=2.5)

@@ -34,8 +34,20 @@ def replot_trial(trial_dir: str | Path, path: str | Path | None = None) -> Path:
     for name in ("config.json", "steps.csv", "summary.json"):
         if not (trial / name).is_file():
             raise FileNotFoundError(f"{trial} is not a finished run folder: {name} is missing")
-    cfg = from_dict(RunConfig, json.loads((trial / "config.json").read_text())["config"])
-    summary = json.loads((trial / "summary.json").read_text())
+    def read(name: str) -> dict:
+        try:
+            data = json.loads((trial / name).read_bytes())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"{trial / name} is not valid JSON (truncated?): {e}") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{trial / name} holds {type(data).__name__}, not an object")
+        return data
+
+    conf = read("config.json")
+    if "config" not in conf:
+        raise ValueError(f"{trial / 'config.json'} has no 'config' entry")
+    cfg = from_dict(RunConfig, conf["config"])
+    summary = read("summary.json")
     with open(trial / "steps.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     binding = bind_task(cfg)

@@ -26,7 +26,8 @@ from online_gpis.control.base import Controller
 from online_gpis.control.gpis_mppi import CostConfig
 from online_gpis.control.methods import METHODS
 from online_gpis.control.mppi import MPPIConfig
-from online_gpis.experiments.sweep import git_sha, versions, write_json
+from online_gpis.experiments.sweep import git_sha, make_dir, versions, write_json
+from online_gpis.experiments.table import file_manifest
 from online_gpis.gpis.model import GPISConfig
 from online_gpis.tasks.base import EpisodeRecord, TaskBinding, runnable_tasks, task_room
 from online_gpis.tracking.base import ESTIMATORS, make_estimator
@@ -67,6 +68,41 @@ class RunConfig:
         )
         check(self.max_steps >= 1, f"max_steps must be >= 1, got {self.max_steps}")
         check(self.threads >= 1, f"threads must be >= 1, got {self.threads}")
+        check(0 <= self.seed < 2**32, f"seed must be in [0, 2**32), got {self.seed}")
+        check_device_name(self.device)
+
+
+#: device types a run may name (the controllers' tensors live there)
+DEVICE_TYPES = ("cpu", "cuda", "mps")
+
+
+def check_device_name(device: str) -> torch.device:
+    """``device`` parsed by ``torch.device``, one of :data:`DEVICE_TYPES`; else ConfigError."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        dev = None
+    if dev is None or dev.type not in DEVICE_TYPES:
+        raise ConfigError(
+            f"device: {device!r} is not a device name; use cpu, cuda, cuda:<index> or mps"
+        )
+    return dev
+
+
+def check_device(device: str) -> torch.device:
+    """:func:`check_device_name`, and the device exists on this machine; else ConfigError."""
+    dev = check_device_name(device)
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device: {device!r}, but CUDA is not available on this machine")
+        n = torch.cuda.device_count()
+        if dev.index is not None and dev.index >= n:
+            raise ConfigError(
+                f"device: {device!r}, but this machine has {n} CUDA device(s) (cuda:0..cuda:{n - 1})"
+            )
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"device: {device!r}, but MPS is not available on this machine")
+    return dev
 
 
 def task_ids() -> tuple[str, ...]:
@@ -117,6 +153,49 @@ def make_controller(cfg: RunConfig, binding: TaskBinding) -> Controller:
     return METHODS[cfg.method].make(cfg, binding)
 
 
+def check_run(cfg: RunConfig, devices: bool = True) -> None:
+    """Build what an episode of ``cfg`` starts with and throw it away: the device (``devices``:
+    that it exists here), the task (its layout file and env options), a reset, the state estimator
+    and the controller. Writes nothing.
+
+    Raises:
+        ConfigError: naming the problem (other exceptions are wrapped, their type named).
+    """
+    if devices:
+        check_device(cfg.device)
+    binding = None
+    try:
+        binding = bind_task(cfg)
+        binding.env.reset(seed=cfg.seed)
+        make_estimator(cfg.estimator, cfg, binding)
+        make_controller(cfg, binding)
+    except ConfigError:
+        raise
+    except Exception as e:  # noqa: BLE001 - one line for the user, before anything runs
+        raise ConfigError(f"cannot start: {type(e).__name__}: {e}") from e
+    finally:
+        close = getattr(getattr(binding, "env", None), "close", None)
+        if close is not None:
+            close()
+
+
+def validate_trials(specs: Any, devices: bool = True) -> None:
+    """Check a sweep's grid before any trial starts: every distinct (task, method, overrides)
+    through :func:`make_config` and :func:`check_run`. ``specs``: objects with ``task``,
+    ``method``, ``seed`` and ``overrides`` (``TrialSpec``). Raises ConfigError naming the cell."""
+    seen: set[tuple[str, str, tuple[str, ...]]] = set()
+    for spec in specs:
+        cell = (spec.task, spec.method, tuple(getattr(spec, "overrides", ())))
+        if cell in seen:
+            continue
+        seen.add(cell)
+        where = f"{spec.task}/{spec.method}"
+        try:
+            check_run(make_config(spec.task, spec.method, spec.seed, cell[2]), devices=devices)
+        except ValueError as e:  # ConfigError, and a room's ValueError
+            raise ConfigError(f"{where}: {e}") from None
+
+
 # ----------------------------------------------------------------------------- the loop
 
 
@@ -138,23 +217,30 @@ def run_episode(
     Per step: the env steps, the task renders its camera frame (tasks with a camera), the state
     estimator turns (true state, frame, info) into the controller's estimate, the controller
     learns from the transition of estimates (``observe``) and plans the next control.
+
+    The run folder is created, and ``config.json`` written, only once the inputs have been
+    validated: the device exists, the task is bound (layout file, env options), the env reset
+    and the estimator and controller built. Bad input writes nothing.
     """
+    check_device(cfg.device)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)  # noqa: NPY002 - seeds any legacy global-RNG user (e.g. libraries)
     out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(
-            out / "config.json",
-            {"config": to_dict(cfg), "git_sha": git_sha(), "versions": versions(),
-             "started": time.strftime("%Y-%m-%dT%H:%M:%S")},
-        )
+    started = time.strftime("%Y-%m-%dT%H:%M:%S")
+    meta = {"git_sha": git_sha(), "versions": versions()} if out is not None else {}
     t_start = time.perf_counter()
     binding = bind_task(cfg)
     env = binding.env
+
+    def write_config() -> None:
+        if out is None:
+            return
+        make_dir(out, "run folder")
+        write_json(out / "config.json", {"config": to_dict(cfg), **meta, "started": started})
+
     try:
-        return _run_bound(cfg, binding, out, progress, t_start)
+        return _run_bound(cfg, binding, out, progress, t_start, write_config)
     finally:
         close = getattr(env, "close", None)
         if close is not None:
@@ -166,7 +252,12 @@ def _frame(binding: TaskBinding) -> Any:
 
 
 def _run_bound(
-    cfg: RunConfig, binding: TaskBinding, out: Path | None, progress: bool, t_start: float
+    cfg: RunConfig,
+    binding: TaskBinding,
+    out: Path | None,
+    progress: bool,
+    t_start: float,
+    write_config: Any = None,
 ) -> dict[str, Any]:
     env = binding.env
     obs, info = env.reset(seed=cfg.seed)
@@ -175,6 +266,8 @@ def _run_bound(
     frame = _frame(binding)
     est = estimator.reset(obs, frame, info)
     ctrl = make_controller(cfg, binding)
+    if write_config is not None:  # the inputs are valid: now the run folder may appear
+        write_config()
     dtype = cfg.mppi.torch_dtype
     x = torch.as_tensor(est, dtype=dtype)
     ctrl.reset(x)
@@ -285,6 +378,7 @@ def _run_bound(
             paths = task_room(cfg.task).plot_episode(out / "figure.png", record)
             summary["figure"] = Path(paths[0]).name
             summary["figures"] = [str(Path(p).relative_to(out)) for p in paths]
+        summary["files"] = file_manifest(out)  # lets the folder check itself (table.load_trial)
         write_json(out / "summary.json", summary)
     return summary
 
@@ -293,3 +387,7 @@ def run_trial(spec: Any, out_dir: Path) -> dict[str, Any]:
     """Sweep entry point: ``spec`` has task, method, seed and overrides."""
     cfg = make_config(spec.task, spec.method, spec.seed, tuple(getattr(spec, "overrides", ())))
     return run_episode(cfg, out_dir, progress=False)
+
+
+#: the sweep checks its whole grid with this before any trial starts (``run_sweep``)
+run_trial.validate = validate_trials  # type: ignore[attr-defined]

@@ -14,6 +14,14 @@ in one ``os.rename``. A sweep killed at any moment therefore leaves finished tri
 at most some ``.tmp-*`` folders, which never count and are removed at the next start. Running
 the same sweep again skips finished trials.
 
+Before any trial starts (and before anything is written) the whole grid is validated when the
+trial function has a ``validate(trials, devices=...)`` attribute (the default runner's checks
+every (task, method, overrides) cell: config, device, layout, env options, controller). A
+resume redoes damaged trials (``summary.json`` unreadable or a record file that does not match
+the size and SHA-256 listed in it, see :func:`online_gpis.experiments.table.load_trial`),
+reporting each by path; trials that finished with status ``"error"`` are kept unless
+``retry_errors=True`` (CLI: ``--retry-errors``).
+
 >>> trials = make_trials(["peg-t"], ["gpis", "tampc"], seeds=30)
 >>> rows = run_sweep(trials, "runs/table1", executor="local", workers=2)
 
@@ -50,9 +58,20 @@ from typing import Any
 
 from online_gpis.config import ConfigError
 from online_gpis.experiments.executors import EXECUTORS, make_executor
-from online_gpis.experiments.table import SUMMARY_NAME, collect
+from online_gpis.experiments.table import (
+    FILES_KEY,
+    SUMMARY_NAME,
+    DamagedTrial,
+    collect,
+    file_manifest,
+    load_trial,
+)
 
 TrialFn = Callable[["TrialSpec", Path], dict]
+
+
+class SweepBusy(ConfigError, RuntimeError):
+    """Another sweep holds the output folder's lock."""
 
 DEFAULT_TRIAL_FN = "online_gpis.experiments.run:run_trial"
 SWEEP_JSON = "sweep.json"
@@ -216,28 +235,48 @@ def _now() -> str:
     return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
 
 
+def make_dir(path: Path, what: str) -> None:
+    """``mkdir -p path``; an OSError becomes a ConfigError naming ``what`` and the path."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        where = f" ({e.filename})" if e.filename and str(e.filename) != str(path) else ""
+        raise ConfigError(f"cannot create {what} {path}: {e.strerror or e}{where}") from None
+
+
 def read_summary(trial_dir: Path) -> dict[str, Any] | None:
-    """The trial's summary if it is finished, else ``None``."""
-    p = trial_dir / SUMMARY_NAME
-    if not p.is_file():
+    """The trial's summary if it is finished and intact, else ``None`` (damaged counts as not
+    finished; :func:`online_gpis.experiments.table.load_trial` says what is wrong)."""
+    try:
+        return load_trial(trial_dir)
+    except DamagedTrial:
         return None
-    with p.open() as f:
-        return json.load(f)
+
+
+def _keeps(summary: dict[str, Any] | None, retry_errors: bool) -> bool:
+    """Whether a finished trial's summary stands (is not to be run again)."""
+    return summary is not None and not (retry_errors and summary.get("status") == "error")
 
 
 # --------------------------------------------------------------------------- one trial
-def execute_trial(spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn) -> dict[str, Any]:
+def execute_trial(
+    spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn, retry_errors: bool = False
+) -> dict[str, Any]:
     """Run one trial into ``out/<spec.key>`` atomically; return its summary.
 
-    Skips a finished trial (returns its stored summary). Otherwise runs ``trial_fn`` in a fresh
-    ``.tmp-`` sibling folder, records ``status`` ``"ok"`` or ``"error"`` (with the traceback in
-    the summary and ``error.txt``), writes ``summary.json`` last and renames the folder into
-    place. Exceptions of the trial function never escape; ``KeyboardInterrupt`` does.
+    Skips a finished, intact trial (returns its stored summary; with ``retry_errors``, not one
+    of status ``"error"``). Otherwise runs ``trial_fn`` in a fresh ``.tmp-`` sibling folder,
+    records ``status`` ``"ok"`` or ``"error"`` (with the traceback in the summary and
+    ``error.txt``), lists the record files' sizes and checksums (``files``), writes
+    ``summary.json`` last and renames the folder into place (a damaged or retried folder there
+    is first renamed aside, then removed). Exceptions of the trial function never escape;
+    ``KeyboardInterrupt`` does.
 
     Args:
         spec: the trial.
         out: sweep folder.
         trial_fn: callable or ``"module:function"`` string.
+        retry_errors: run a trial again that finished with status ``"error"``.
 
     Returns:
         The summary dict as written to ``summary.json``.
@@ -245,7 +284,7 @@ def execute_trial(spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn) -> 
     out = Path(out)
     final = out / spec.key
     done = read_summary(final)
-    if done is not None:
+    if _keeps(done, retry_errors):
         return done
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.parent / f"{TMP_PREFIX}{final.name}-{uuid.uuid4().hex[:8]}"
@@ -286,15 +325,22 @@ def execute_trial(spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn) -> 
         host=socket.gethostname(),
         pid=os.getpid(),
     )
+    summary[FILES_KEY] = file_manifest(tmp)
     write_json(tmp / SUMMARY_NAME, summary)
     _fsync_dir(tmp)
     if final.exists():
         existing = read_summary(final)
-        if existing is not None:  # finished concurrently elsewhere: keep the first
+        if _keeps(existing, retry_errors):  # finished concurrently elsewhere: keep the first
             shutil.rmtree(tmp, ignore_errors=True)
             return existing
-        shutil.rmtree(final)  # a folder without summary.json never counts
-    os.rename(tmp, final)
+        # unfinished, damaged or retried: move it aside (a .tmp- name, never counted, removed
+        # by the next start if this process dies here), then put the new one in place
+        old = final.parent / f"{TMP_PREFIX}{final.name}-old-{uuid.uuid4().hex[:8]}"
+        os.rename(final, old)
+        os.rename(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.rename(tmp, final)
     _fsync_dir(final.parent)
     return read_summary(final) or summary
 
@@ -339,11 +385,18 @@ def _sweep_lock(out: Path) -> Iterator[None]:
 
     The kernel drops the lock when the process dies, even by SIGKILL.
     """
-    with (out / LOCK_NAME).open("w") as f:
+    try:
+        f = (out / LOCK_NAME).open("w")
+    except OSError as e:
+        raise ConfigError(f"cannot write in sweep folder {out}: {e.strerror or e}") from None
+    with f:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise RuntimeError(f"another sweep is running in {out}") from None
+            raise SweepBusy(
+                f"another sweep is running in {out} (it holds {out / LOCK_NAME}); wait for it "
+                "or use another --out"
+            ) from None
         try:
             yield
         finally:
@@ -390,8 +443,14 @@ def _write_sweep_json(
     path = out / SWEEP_JSON
     data: dict[str, Any] = {"trials": [], "invocations": []}
     if path.is_file():
-        with path.open() as f:
-            data = json.load(f)
+        try:
+            data = json.loads(path.read_bytes())
+            if not isinstance(data, dict):
+                raise ValueError(f"holds {type(data).__name__}, not an object")
+        except (ValueError, UnicodeDecodeError) as e:
+            raise ConfigError(
+                f"{path} is damaged ({e}); move it away to start a new trial history"
+            ) from None
     known = {TrialSpec.from_dict(t).key: t for t in data.get("trials", [])}
     for t in trials:
         known.setdefault(t.key, t.to_dict())
@@ -428,8 +487,14 @@ def run_sweep(
     address: str | None = None,
     progress: bool = True,
     meta: dict[str, Any] | None = None,
+    retry_errors: bool = False,
+    report: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every unfinished trial of ``trials`` into ``out``; return all their summaries.
+
+    Nothing is written until the arguments and, when the trial function has a ``validate``
+    attribute, the whole grid have been checked (``validate(trials, devices=executor != "ray")``:
+    a Ray cluster's workers may have devices this machine lacks).
 
     Args:
         trials: the trials; keys (``task/method/seed-NNN``) must be unique.
@@ -442,6 +507,8 @@ def run_sweep(
         progress: show a tqdm bar with ETA over all trials (finished ones count as done).
         meta: extra JSON-able description of the run (resolved config, CLI options) for
             ``sweep.json``.
+        retry_errors: run trials again that finished with status ``"error"``.
+        report: called with one line per damaged trial found (default: print to stderr).
 
     Returns:
         One summary per trial, in the order of ``trials``; ``status`` is ``"ok"`` or
@@ -453,21 +520,37 @@ def run_sweep(
         raise ValueError(f"workers must be >= 1, got {workers}")
     out = Path(out)
     trials = list(dict.fromkeys(trials))  # drop exact duplicates, keep order
-    out.mkdir(parents=True, exist_ok=True)
-    if isinstance(trial_fn, str):
-        resolve_trial_fn(trial_fn)  # fail fast on a bad name, before any worker starts
+    if report is None:
+        def report(line: str) -> None:
+            print(line, file=sys.stderr)
+
+    # fail fast on a bad name or grid, before any worker starts or anything is written
+    fn = resolve_trial_fn(trial_fn)
+    for t in trials:
+        if not isinstance(t, TrialSpec):
+            raise TypeError(f"expected TrialSpec, got {t!r}")
+    validate = getattr(fn, "validate", None)
+    if callable(validate):
+        validate(trials, devices=executor != "ray")
+    make_dir(out, "sweep folder")
     _check_trials(trials, out)
 
     with _sweep_lock(out), _sigterm_as_exit():
         remove_stale_tmp(out)
         results: dict[str, dict[str, Any]] = {}
         todo: list[TrialSpec] = []
+        redone: list[str] = []
         for t in trials:
-            done = read_summary(out / t.key)
-            if done is None:
-                todo.append(t)
-            else:
+            try:
+                done = load_trial(out / t.key)
+            except DamagedTrial as e:
+                report(f"sweep: redoing damaged trial {e}")
+                redone.append(str(e))
+                done = None
+            if _keeps(done, retry_errors):
                 results[t.key] = done
+            else:
+                todo.append(t)
 
         invocation: dict[str, Any] = {
             "id": uuid.uuid4().hex,
@@ -480,6 +563,8 @@ def run_sweep(
             "executor": {"name": executor, "workers": workers, "address": address},
             "n_trials": len(trials),
             "n_skipped": len(results),
+            "retry_errors": retry_errors,
+            "redone_damaged": redone,
             "meta": meta or {},
             "git": git_sha(),
             "versions": versions(),
@@ -496,7 +581,7 @@ def run_sweep(
             if todo:
                 with make_executor(executor, workers, address) as ex:
                     invocation["executor"] = ex.info()
-                    items = [(t, str(out), trial_fn) for t in todo]
+                    items = [(t, str(out), trial_fn, retry_errors) for t in todo]
                     for summary in ex.imap_unordered(execute_trial, items):
                         results[summary["key"]] = summary
                         n_err += summary.get("status") != "ok"
@@ -509,5 +594,6 @@ def run_sweep(
             invocation["finished_at"] = _now()
             invocation["n_run"] = len(results) - invocation["n_skipped"]
             _write_sweep_json(out, trials, invocation)
-            collect(out)  # regenerates trials.csv
+            collect(out, skip_damaged=True)  # regenerates trials.csv (damaged folders reported
+            # by the table, which refuses to count them)
     return [results[t.key] for t in trials]

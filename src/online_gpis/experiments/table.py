@@ -7,14 +7,23 @@ summary.json``), so tables are regenerated from run folders alone:
 >>> table = make_table(rows)                 # one dict per (task, method)
 >>> print(write_table("runs/table1"))        # table1.md + table1.csv, returns the markdown
 
-Statistics: success rate with a 95% Wilson score interval over the trials that finished
-without error; control steps of the successful trials as mean and 95% t-interval half-width.
-Trials whose ``status`` is ``"error"`` are counted in their own column and excluded from both.
+Statistics: success rate (the fraction that reached the goal) with a 95% Wilson score interval
+over the trials that finished without error; control steps of the successful trials as mean and
+95% t-interval half-width. Trials whose ``status`` is ``"error"`` are counted in their own column
+and excluded from both.
+
+A trial folder checks itself: its ``summary.json`` (written last) lists the size and SHA-256 of
+each record file (``files``; figures and media, which can be redrawn, are left out).
+:func:`load_trial` compares them; a damaged trial (summary.json unreadable, a record file missing,
+truncated or changed) is never counted: :func:`collect` names it by path (:class:`DamagedTrials`)
+and a sweep on the folder redoes it. Folders written before this check existed carry no list
+and are read unchecked.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 from collections.abc import Iterable, Sequence
@@ -126,6 +135,101 @@ def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float
     return (mean, t * s / math.sqrt(n))
 
 
+# --------------------------------------------------------------------------- self-checks
+#: summary key of a trial's file list: relative path -> {"bytes": int, "sha256": hex}
+FILES_KEY = "files"
+#: derived files (figures, media) that are left out of the list: they can be redrawn
+DERIVED_SUFFIXES: frozenset[str] = frozenset({".png", ".pdf", ".svg", ".jpg", ".mp4", ".gif"})
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_manifest(folder: str | Path) -> dict[str, dict[str, Any]]:
+    """Size and SHA-256 of every record file under ``folder`` (not summary.json, not hidden files,
+    not figures or media), keyed by path relative to ``folder`` with '/' separators."""
+    folder = Path(folder)
+    out: dict[str, dict[str, Any]] = {}
+    for p in sorted(folder.rglob("*")):
+        rel = p.relative_to(folder)
+        if (
+            not p.is_file()
+            or rel.as_posix() == SUMMARY_NAME
+            or any(part.startswith(".") for part in rel.parts)
+            or p.suffix.lower() in DERIVED_SUFFIXES
+        ):
+            continue
+        out[rel.as_posix()] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+    return out
+
+
+class DamagedTrial(ValueError):
+    """A trial folder whose summary.json or record files do not check out."""
+
+    def __init__(self, path: Path, problem: str) -> None:
+        self.path, self.problem = Path(path), problem
+        super().__init__(f"{path}: {problem}")
+
+
+class DamagedTrials(ValueError):
+    """:func:`collect` found damaged trials; ``damaged`` lists them."""
+
+    def __init__(self, out: Path, damaged: Sequence[DamagedTrial]) -> None:
+        self.out, self.damaged = Path(out), list(damaged)
+        shown = "; ".join(str(d) for d in self.damaged[:5])
+        more = f"; and {len(self.damaged) - 5} more" if len(self.damaged) > 5 else ""
+        super().__init__(
+            f"{len(self.damaged)} damaged trial(s) under {out}, not counted (a sweep on this "
+            f"folder redoes the ones in its grid): {shown}{more}"
+        )
+
+
+def _manifest_problem(trial: Path, files: Any) -> str | None:
+    if not isinstance(files, dict):
+        return f"{SUMMARY_NAME}: '{FILES_KEY}' is not a file list"
+    for rel, entry in files.items():
+        p = trial / rel
+        if Path(rel).is_absolute() or ".." in Path(rel).parts or not isinstance(entry, dict):
+            return f"{SUMMARY_NAME}: bad file entry {rel!r}"
+        if not p.is_file():
+            return f"{rel} is missing"
+        size = p.stat().st_size
+        if size != entry.get("bytes"):
+            return f"{rel} has {size} bytes, its summary says {entry.get('bytes')} (truncated?)"
+        if _sha256(p) != entry.get("sha256"):
+            return f"{rel} does not match its checksum (changed after the trial finished)"
+    return None
+
+
+def load_trial(trial_dir: str | Path) -> dict[str, Any] | None:
+    """A trial's summary: ``None`` if it is not finished (no summary.json).
+
+    Raises:
+        DamagedTrial: summary.json is not a JSON object, or a file of its list is missing,
+            has another size or another checksum.
+    """
+    trial = Path(trial_dir)
+    p = trial / SUMMARY_NAME
+    if not p.is_file():
+        return None
+    try:
+        row = json.loads(p.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DamagedTrial(trial, f"{SUMMARY_NAME} is not valid JSON (truncated?): {e}") from None
+    if not isinstance(row, dict):
+        raise DamagedTrial(trial, f"{SUMMARY_NAME} holds {type(row).__name__}, not a summary")
+    if FILES_KEY in row:
+        problem = _manifest_problem(trial, row[FILES_KEY])
+        if problem is not None:
+            raise DamagedTrial(trial, problem)
+    return row
+
+
 # --------------------------------------------------------------------------- collecting
 def _summary_paths(out: Path) -> list[Path]:
     """Every finished trial's summary.json under ``out``, skipping hidden (``.tmp-``) dirs and
@@ -163,26 +267,19 @@ def write_trials_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
     return path
 
 
-def collect(out: str | Path, write_csv: bool = True) -> list[dict[str, Any]]:
-    """Read every finished trial's ``summary.json`` under the results folder ``out``.
-
-    A trial counts as finished iff its summary.json exists; in-progress or killed trials live
-    in hidden ``.tmp-*`` folders and are ignored.
-
-    Args:
-        out: results folder of a sweep (or any folder above several).
-        write_csv: also (re)write ``out/trials.csv`` from the rows.
-
-    Returns:
-        One dict per trial, sorted by task and method (paper order) then seed, each with a
-        ``dir`` entry: the trial folder relative to ``out``.
-    """
+def scan(out: str | Path) -> tuple[list[dict[str, Any]], list[DamagedTrial]]:
+    """The finished, intact trials under ``out`` (as :func:`collect` returns them, no CSV
+    written) and the damaged ones (:func:`load_trial`)."""
     out = Path(out)
     rows: list[dict[str, Any]] = []
+    damaged: list[DamagedTrial] = []
     for p in _summary_paths(out):
-        with p.open() as f:
-            row = json.load(f)
-        if not isinstance(row, dict):
+        try:
+            row = load_trial(p.parent)
+        except DamagedTrial as e:
+            damaged.append(e)
+            continue
+        if row is None:
             continue
         row["dir"] = str(p.parent.relative_to(out))
         rows.append(row)
@@ -193,6 +290,31 @@ def collect(out: str | Path, write_csv: bool = True) -> list[dict[str, Any]]:
             r["dir"],
         )
     )
+    return rows, damaged
+
+
+def collect(out: str | Path, write_csv: bool = True, skip_damaged: bool = False) -> list[dict[str, Any]]:
+    """Read every finished trial's ``summary.json`` under the results folder ``out``.
+
+    A trial counts as finished iff its summary.json exists and checks out (:func:`load_trial`);
+    in-progress or killed trials live in hidden ``.tmp-*`` folders and are ignored.
+
+    Args:
+        out: results folder of a sweep (or any folder above several).
+        write_csv: also (re)write ``out/trials.csv`` from the rows.
+        skip_damaged: leave damaged trials out instead of raising.
+
+    Returns:
+        One dict per trial, sorted by task and method (paper order) then seed, each with a
+        ``dir`` entry: the trial folder relative to ``out``.
+
+    Raises:
+        DamagedTrials: some trial folders are damaged (unless ``skip_damaged``); nothing written.
+    """
+    out = Path(out)
+    rows, damaged = scan(out)
+    if damaged and not skip_damaged:
+        raise DamagedTrials(out, damaged)
     if write_csv and out.is_dir():
         write_trials_csv(rows, out / TRIALS_CSV)
     return rows
@@ -312,8 +434,9 @@ def format_markdown(table: Sequence[dict[str, Any]], confidence: float = 0.95) -
     n_err = sum(r["n_errors"] for r in table)
     lines += [
         "",
-        f"Success: fraction of trials that finished without error, with a {pct} Wilson score "
-        f"interval. Steps: mean over successful trials with a {pct} t-distribution half-width. "
+        f"Success: fraction of the trials without error that reached the goal, with a {pct} "
+        f"Wilson score interval. Steps: mean over successful trials with a {pct} t-distribution "
+        "half-width. "
         "Paper values are from Table I of the paper (30 trials each).",
         "",
         f"Trials with status error ({n_err} in total) are counted in the Errors column and "

@@ -4,7 +4,9 @@ The paper (III.A.4) bounds the data set at ``D_max`` and removes "data whose lab
 closest to the mean label value of the data set to preserve diversity". Here that rule is made
 deterministic:
 
-1. new points are appended (after validation, so a bad batch leaves the data unchanged);
+1. new points are appended after the whole batch is validated (shapes, finite values, points
+   within :data:`POINT_LIMIT_M`, labels within :data:`LABEL_LIMIT`), so a bad batch leaves the
+   data unchanged;
 2. if the size exceeds ``capacity``, the mean label ``ybar`` of the *whole* set (old + new) is
    computed once, and the ``size - capacity`` unpinned points with the smallest ``|y - ybar|``
    are removed, ties broken by age (the older point goes first);
@@ -13,14 +15,34 @@ deterministic:
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 import torch
+
+#: the largest |coordinate| (m) a data point may have. The GPIS's points are positions in the
+#: robot's workspace frame; the kernel is evaluated in matmul form on coordinates centred on the
+#: data's mean, whose rounding grows with the square of the spread. One point 1e3 m away moves the
+#: posterior in a 0.3 m workspace by < 4e-5 even at the smallest lengthscale bound (5 mm); at 1e6 m
+#: by up to 5e-2, and from ~1e8 m the factorisation fails. 1 km leaves any real workspace inside.
+POINT_LIMIT_M = 1e3
+#: the largest |label|. The pipeline's labels lie in [-1, 1] (eqs. 2-3: Y in [0, 1] and 2Y - 1;
+#: visual labels 0 and 1; goal seeds 1); the data set accepts up to 1e3 so that regression tests
+#: with other implicit functions fit, and refuses anything beyond as a unit or sign error.
+LABEL_LIMIT = 1e3
 
 
 def validate_points_labels(
     points: torch.Tensor, labels: torch.Tensor, what: str = "update"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Check shapes (m, 3) / (m,), m >= 1, and finiteness; return float64 copies."""
+    """Check a batch before anything is stored; return float64 copies.
+
+    Checks: shapes (m, 3) / (m,) with m >= 1; finite values; every coordinate within
+    :data:`POINT_LIMIT_M` and every label within :data:`LABEL_LIMIT` (see there for why).
+
+    Raises:
+        ValueError: naming ``what`` (``"update"``, ``"add"``, ``"state"``) and the problem.
+    """
     points = torch.as_tensor(points)
     labels = torch.as_tensor(labels)
     if points.ndim != 2 or points.shape[-1] != 3:
@@ -33,11 +55,28 @@ def validate_points_labels(
         )
     if points.shape[0] == 0:
         raise ValueError(f"{what}: empty update (no points)")
+    if points.is_complex() or labels.is_complex():
+        raise ValueError(f"{what}: points and labels must be real numbers")
     if not torch.isfinite(points).all():
         raise ValueError(f"{what}: points contain NaN or infinite values")
     if not torch.isfinite(labels).all():
         raise ValueError(f"{what}: labels contain NaN or infinite values")
-    return points.to(torch.float64), labels.to(torch.float64)
+    points, labels = points.to(torch.float64), labels.to(torch.float64)
+    far = points.abs().amax(-1) > POINT_LIMIT_M
+    if far.any():
+        i = int(far.nonzero()[0])
+        raise ValueError(
+            f"{what}: point {i} {points[i].tolist()} lies outside |x| <= {POINT_LIMIT_M:g} m "
+            f"({int(far.sum())} such points; positions are in metres in the workspace frame)"
+        )
+    big = labels.abs() > LABEL_LIMIT
+    if big.any():
+        i = int(big.nonzero()[0])
+        raise ValueError(
+            f"{what}: label {i} = {float(labels[i]):g} lies outside [-{LABEL_LIMIT:g}, "
+            f"{LABEL_LIMIT:g}] ({int(big.sum())} such labels; the paper's labels are in [-1, 1])"
+        )
+    return points, labels
 
 
 def check_point_cloud(cloud: np.ndarray | torch.Tensor) -> np.ndarray:
@@ -63,8 +102,8 @@ class GPISData:
     """
 
     def __init__(self, capacity: int, device: torch.device | str = "cpu") -> None:
-        if capacity < 1:
-            raise ValueError(f"capacity (D_max) must be >= 1, got {capacity}")
+        if isinstance(capacity, bool) or not isinstance(capacity, numbers.Integral) or capacity < 1:
+            raise ValueError(f"capacity (D_max) must be an integer >= 1, got {capacity!r}")
         self.capacity = int(capacity)
         self.device = torch.device(device)
         self.points = torch.zeros(0, 3, dtype=torch.float64, device=self.device)
@@ -77,17 +116,22 @@ class GPISData:
     def __len__(self) -> int:
         return int(self.points.shape[0])
 
-    def add(self, points: torch.Tensor, labels: torch.Tensor, pinned: bool = False) -> torch.Tensor:
-        """Append points (m, 3) with labels (m,); prune to capacity. Returns removed indices' count.
+    def add(
+        self, points: torch.Tensor, labels: torch.Tensor, pinned: bool = False, what: str = "add"
+    ) -> torch.Tensor:
+        """Append points (m, 3) with labels (m,); prune to capacity. Returns the removed indices.
 
-        Raises ValueError (data unchanged) on empty, mismatched or non-finite input.
+        Raises:
+            ValueError: data unchanged, the message starting with ``what`` (``GPIS.update``
+                passes ``"update"``): empty, mismatched, non-finite or out-of-range input (see
+                :func:`validate_points_labels`), or more pinned points than the capacity.
         """
-        points, labels = validate_points_labels(points, labels)
+        points, labels = validate_points_labels(points, labels, what)
         m = points.shape[0]
         n_pinned = int(self.pinned.sum()) + (m if pinned else 0)
         if n_pinned > self.capacity:
             raise ValueError(
-                f"update would pin {n_pinned} points, more than the capacity D_max={self.capacity}"
+                f"{what}: would pin {n_pinned} points, more than the capacity D_max={self.capacity}"
             )
         stamps = torch.arange(self._counter, self._counter + m, device=self.device)
         self._counter += m
@@ -117,6 +161,17 @@ class GPISData:
         self.pinned, self.stamps = self.pinned[keep], self.stamps[keep]
         self.n_removed += excess
         return remove
+
+    def snapshot(self) -> tuple[object, ...]:
+        """The current state, for :meth:`restore` (e.g. when a refit after :meth:`add` fails).
+
+        Cheap (no copies): every change here replaces the tensors instead of writing into them.
+        """
+        return (self.points, self.labels, self.pinned, self.stamps, self._counter, self.n_removed)
+
+    def restore(self, snap: tuple[object, ...]) -> None:
+        """Go back to a :meth:`snapshot` of this data set."""
+        (self.points, self.labels, self.pinned, self.stamps, self._counter, self.n_removed) = snap
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {

@@ -25,6 +25,7 @@ Design (see ``docs/gpis.md``):
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -34,7 +35,7 @@ import numpy as np
 import torch
 
 from online_gpis.config import check
-from online_gpis.gpis.data import GPISData, validate_points_labels
+from online_gpis.gpis.data import GPISData
 from online_gpis.gpis.kernels import (
     SUPPORTED_NU,
     aug_query,
@@ -136,7 +137,10 @@ class GPISConfig:
             self.label_ratio in ("distance", "projection"),
             f"label_ratio must be 'distance' or 'projection', got {self.label_ratio!r}",
         )
-        check(self.d_max >= 1, f"d_max must be >= 1, got {self.d_max}")
+        check(
+            isinstance(self.d_max, int) and not isinstance(self.d_max, bool) and self.d_max >= 1,
+            f"d_max must be an integer >= 1, got {self.d_max!r}",
+        )
         check(0.0 < self.zeta < 1.0, f"zeta must be in (0, 1), got {self.zeta}")
         check(self.r_c > 0, f"r_c must be > 0, got {self.r_c}")
         check(self.voxel_size > 0, f"voxel_size must be > 0, got {self.voxel_size}")
@@ -364,16 +368,42 @@ class GPIS:
         goals = torch.as_tensor(goals, dtype=torch.float64)
         self.add(goals, torch.ones(goals.shape[0], dtype=torch.float64), pinned=self.cfg.pin_goals)
 
-    def add(self, points: torch.Tensor, labels: torch.Tensor, pinned: bool = False) -> None:
-        """Add points (m, 3) with labels (m,) without refitting. Bad input: ValueError, no change."""
-        self.data.add(points, labels, pinned=pinned)
+    def add(
+        self, points: torch.Tensor, labels: torch.Tensor, pinned: bool = False, what: str = "add"
+    ) -> None:
+        """Add points (m, 3) with labels (m,) without refitting. Bad input (see
+        gpis.data.validate_points_labels for the accepted ranges): ValueError "<what>: ...", no change."""
+        self.data.add(points, labels, pinned=pinned, what=what)
         self._cache = None
 
     def update(self, points: torch.Tensor, labels: torch.Tensor) -> None:
-        """Add data, refit the hyperparameters (``cfg.fit_steps``) and refactor."""
-        validate_points_labels(points, labels)
-        self.add(points, labels)
-        self.fit()
+        """Add data, refit the hyperparameters (``cfg.fit_steps``) and refactor. Atomic: bad input
+        (ValueError "update: ...") or a refit/factorisation that raises leaves the model as it was."""
+        snap = self._snapshot()
+        self.add(points, labels, what="update")
+        try:
+            self.fit()
+        except BaseException:
+            self._restore(snap)
+            raise
+
+    def _snapshot(self) -> tuple[Any, ...]:
+        hyper = None
+        if self._hyper is not None:
+            hyper = (copy.deepcopy(self._hyper.state_dict()), copy.deepcopy(self._opt.state_dict()))
+        return (
+            self.data.snapshot(), (self.lengthscale, self.outputscale, self.noise, self.last_loss),
+            self._hyper, self._opt, hyper, self._cache, self._fit_gen.get_state(),
+        )
+
+    def _restore(self, snap: tuple[Any, ...]) -> None:
+        data, scalars, self._hyper, self._opt, hyper, self._cache, gen = snap
+        self.data.restore(data)
+        self.lengthscale, self.outputscale, self.noise, self.last_loss = scalars
+        if hyper is not None:
+            self._hyper.load_state_dict(hyper[0])
+            self._opt.load_state_dict(hyper[1])
+        self._fit_gen.set_state(gen)
 
     def set_prior(self, prior: ConstantPrior | VoxelGridPrior) -> None:
         """Replace the prior mean; the cached factorisation (alpha) is rebuilt."""
