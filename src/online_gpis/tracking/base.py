@@ -53,6 +53,7 @@ class TrueState(StateEstimator):
 #: name -> "module:factory"; a factory is called as ``factory(cfg, binding) -> StateEstimator``
 ESTIMATORS: dict[str, str] = {
     "true": "online_gpis.tracking.base:make_true_state",
+    "cdcpd": "online_gpis.tracking.rope_estimator:make_cdcpd_estimator",
 }
 
 
