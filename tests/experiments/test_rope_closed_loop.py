@@ -10,6 +10,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from online_gpis.experiments.run import make_config, run_episode  # noqa: E402
+from online_gpis.tasks.base import task_room  # noqa: E402
 
 SMALL = ["mppi.samples=48", "mppi.horizon=6", "gpis.d_max=400"]
 
@@ -41,7 +42,7 @@ def test_rope_rejects_what_it_does_not_run():
     from online_gpis.config import ConfigError
 
     with pytest.raises(ConfigError, match="no rope implementation"):
-        make_config("rope", "tampc")
+        task_room("rope").default_config("rope", "point-only")
     with pytest.raises(ConfigError, match="takes no layout"):
         make_config("rope", "gpis", 0, ["layout=x.yaml"])
     with pytest.raises(ConfigError, match="env.nope"):
@@ -55,3 +56,23 @@ def test_rope_env_options_are_checked_before_a_run():
 
     with pytest.raises(ConfigError, match="step_limit_m"):
         make_config("rope", "gpis", 0, ["env.step_limit_m=-1"])
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("method", ["tampc", "partial-sdf", "mppi", "gpis-no-uncertainty"])
+def test_rope_baselines_run(tmp_path, method):
+    over = ["mppi.samples=32", "mppi.horizon=4", "max_steps=3", "figure=false", "gpis.d_max=300"]
+    s = run_episode(make_config("rope", method, 1, over), tmp_path, progress=False)
+    assert s["steps"] == 3 and np.isfinite(s["final_distance"])
+
+
+def test_rope_table_ii_and_baseline_numbers():
+    g = make_config("rope", "gpis")
+    assert (g.mppi.samples, g.mppi.horizon, g.mppi.lambda_) == (300, 25, 0.1)
+    assert g.mppi.noise_sigma == (0.001,) * 6 and g.gpis.nu == 0.5 and g.gpis.gamma == 1.5
+    assert (g.gpis.zeta, g.cost.alpha, g.cost.beta, g.cost.eta, g.cost.c) == (0.75, 0.0008, 0.4, 0.1, 10.0)
+    assert (g.cost.t_e, g.cost.r_g, g.gpis.r_c, g.gpis.d_max) == (5, 0.05, 0.01, 3000)
+    p = make_config("rope", "partial-sdf")
+    assert (p.mppi.samples, p.mppi.horizon) == (3000, 150)
+    t = make_config("rope", "tampc").tampc
+    assert t.distance_idx == (36, 37, 38) and not t.use_gp and sum(t.goal_q) == 3.0

@@ -867,14 +867,18 @@ def make_tampc(cfg: Any, binding: Any, tampc_cfg: TAMPCConfig | None = None) -> 
         binding: the task binding: ``dynamics`` f, ``goals()`` (g, 3), ``nx``.
         tampc_cfg: explicit parameters (take precedence over ``cfg.tampc``).
 
-    The goal state holds ``goals[0]`` in its first 3 entries and zeros elsewhere (Q ignores the
-    rest); E comes from :func:`error_scale_of`.
+    The goal state holds ``goals[0]`` at the state entries of the first goal component (component
+    ``i`` is ``x[3 i : 3 i + 3]`` in every task here: the peg's position, the rope's link ``i``) and
+    zeros elsewhere (Q ignores the rest); E comes from :func:`error_scale_of`.
     """
     tc = tampc_cfg or cfg.tampc
     nx = int(binding.nx)
     goals = torch.as_tensor(binding.goals(), dtype=torch.float64).reshape(-1, 3)
     goal = torch.zeros(nx, dtype=torch.float64)
-    goal[: min(3, nx)] = goals[0, : min(3, nx)]
+    d0 = 3 * int(torch.as_tensor(binding.goal_idx).reshape(-1)[0])
+    if d0 + 3 > nx:
+        raise ValueError(f"goal component {d0 // 3} has no state entries in a {nx}-d state")
+    goal[d0 : min(d0 + 3, nx)] = goals[0, : min(3, nx - d0)]
     e = error_scale_of(binding.dynamics, nx, tc.default_error_scale)
     device = getattr(cfg, "device", "cpu")
     return TAMPC(

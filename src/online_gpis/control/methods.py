@@ -61,6 +61,11 @@ METHODS: dict[str, MethodSpec] = {
         "tampc", "online_gpis.baselines.tampc:make_tampc",
         {"use_uncertainty": False, "use_gpis": False}, "the TAMPC baseline (Zhong et al.)",
     ),
+    "partial-sdf": MethodSpec(
+        "partial-sdf", "online_gpis.baselines.partial_sdf:make_partial_sdf",
+        {"use_uncertainty": False, "use_gpis": False},
+        "MPPI with a fixed SDF of the camera's partial view (tasks with a camera)",
+    ),
 }
 
 

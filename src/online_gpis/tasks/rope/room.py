@@ -27,8 +27,29 @@ from online_gpis.gpis.model import GPISConfig
 from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
 from online_gpis.tasks.rope.config import RopeConfig
 
-#: methods with a rope implementation so far (TAMPC and the partial-view SDF come with the tracker)
-ROPE_METHODS = ("gpis", "gpis-no-uncertainty", "mppi")
+#: the methods of the rope's rows of Table I, and plain MPPI
+ROPE_METHODS = ("gpis", "gpis-no-uncertainty", "mppi", "tampc", "partial-sdf")
+
+
+def rope_tampc_config(env: RopeConfig) -> TAMPCConfig:
+    """TAMPC on the rope (paper IV.B): the stuck test and trap distances on the rope centre's R^3
+    position (link 12's state entries), the goal cost on that link only, no online residual model.
+
+    Scaled from the peg's numbers (docs/tampc.md): a zero-effort step is 10 % of a full step
+    (0.1 of the peg's unit controls, here 0.1 x step_limit_m); the local-mode threshold 12.3 on the
+    normalised error ||(X - f) / E|| is for a 5-d state, and a free-space error spread over 81
+    dimensions is sqrt(81 / 5) times larger, so it becomes 12.3 x sqrt(81 / 5) = 49.5; E for the
+    tools (the MLP moves them exactly by u) is their IK tracking error, ~5 mm.
+    """
+    nx = 3 * env.n_links + 6
+    c = 3 * env.centre_link
+    q = [0.0] * nx
+    q[c : c + 3] = [1.0, 1.0, 1.0]
+    return TAMPCConfig(
+        use_gp=False, distance_idx=(c, c + 1, c + 2), goal_q=tuple(q),
+        min_effort=0.1 * env.step_limit_m, error_threshold=12.3 * (nx / 5) ** 0.5,
+        default_error_scale=5e-3,
+    )
 
 
 def rope_gpis_config() -> GPISConfig:
@@ -57,15 +78,17 @@ def default_config(task: str, method: str) -> TaskDefaults:
         )
     env = RopeConfig()
     lim = env.step_limit_m
+    # the partial-SDF baseline plans with K 3000, T 150 (paper IV.B); the others with Table II's
+    samples, horizon = (3000, 150) if method == "partial-sdf" else (300, 25)
     return TaskDefaults(
         gpis=rope_gpis_config(),
         mppi=MPPIConfig(
-            samples=300, horizon=25, lambda_=0.1, noise_sigma=(0.001,) * 6,
+            samples=samples, horizon=horizon, lambda_=0.1, noise_sigma=(0.001,) * 6,
             u_min=(-lim,) * 6, u_max=(lim,) * 6,
         ),
         # J_e's variance "local": an upper bound of the exact one (docs/gpis.md)
         cost=CostConfig(alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5, exploration_var="local"),
-        tampc=TAMPCConfig(),
+        tampc=rope_tampc_config(env),
         max_steps=env.max_steps,
         env={k: v for k, v in to_dict(env).items() if k != "max_steps"},
         estimator="true",

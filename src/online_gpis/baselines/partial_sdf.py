@@ -1,0 +1,201 @@
+"""The partial-view SDF baseline (paper IV.B): MPPI whose collision cost comes from a signed
+distance field of the environment built once from the camera's partial view P, never adapted.
+
+The field: P's points are voxelised (a voxel holding a point is occupied); scipy's exact
+Euclidean distance transform (``scipy.ndimage.distance_transform_edt``) gives every free voxel its
+distance to the nearest occupied one and every occupied voxel its distance to the nearest free
+one, so ``sdf = d_out - d_in`` (m, voxel centres). Queries read it by trilinear interpolation,
+batched in torch; outside the grid the field is "far" (+inf). What the camera did not see (the
+hook's top behind the barrier) is free space to this planner, which is why it fails (paper: 0/30).
+
+The cost per rollout: eq. 4's goal cost plus ``C`` per (t, component) whose field value is at or
+below ``margin_m`` (the rope's radius: link centres closer than that touch the surface).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from online_gpis.config import check
+from online_gpis.control.base import Controller
+from online_gpis.control.costs import collision_cost, goal_cost
+from online_gpis.control.mppi import MPPIConfig, make_mppi
+from online_gpis.gpis.data import check_point_cloud
+
+
+@dataclass(frozen=True)
+class PartialSDFConfig:
+    """The field's resolution and the collision margin."""
+
+    voxel_size: float = 0.02
+    #: a rollout point whose field value is <= margin_m is in collision (m)
+    margin_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        check(self.voxel_size > 0, f"voxel_size must be > 0, got {self.voxel_size}")
+        check(self.margin_m >= 0, f"margin_m must be >= 0, got {self.margin_m}")
+
+
+class VoxelSDF:
+    """A signed distance field on a voxel grid, built from a point cloud.
+
+    Args:
+        cloud: (P, 3) points (m).
+        voxel_size: edge length (m).
+        bounds: (lo (3,), hi (3,)) corners of the grid; default: the cloud's box padded by 2 voxels.
+    """
+
+    def __init__(
+        self,
+        cloud: np.ndarray,
+        voxel_size: float,
+        bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+    ) -> None:
+        from scipy.ndimage import distance_transform_edt
+
+        c = check_point_cloud(cloud)
+        if not voxel_size > 0:
+            raise ValueError(f"voxel_size must be > 0, got {voxel_size}")
+        if bounds is None:
+            lo, hi = c.min(0) - 2 * voxel_size, c.max(0) + 2 * voxel_size
+        else:
+            lo, hi = np.asarray(bounds[0], dtype=np.float64), np.asarray(bounds[1], dtype=np.float64)
+            if not (hi > lo).all():
+                raise ValueError(f"SDF bounds need hi > lo, got {lo.tolist()} {hi.tolist()}")
+        dims = np.maximum(np.ceil((hi - lo) / voxel_size).astype(int), 1)
+        occ = np.zeros(tuple(dims), dtype=bool)
+        idx = np.floor((c - lo) / voxel_size).astype(int)
+        ok = ((idx >= 0) & (idx < dims)).all(1)
+        if not ok.any():
+            raise ValueError("no point of the cloud lies inside the SDF bounds")
+        occ[tuple(idx[ok].T)] = True
+        d_out = distance_transform_edt(~occ) * voxel_size  # free voxels: to the nearest occupied
+        d_in = distance_transform_edt(occ) * voxel_size  # occupied voxels: to the nearest free
+        self.values = torch.as_tensor(d_out - d_in, dtype=torch.float64)  # (I, J, K)
+        self.origin = torch.as_tensor(lo + 0.5 * voxel_size, dtype=torch.float64)  # centre of [0,0,0]
+        self.voxel_size = float(voxel_size)
+        self.dims = torch.as_tensor(dims)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """Field values (...) at x (..., 3) by trilinear interpolation; +inf outside the grid."""
+        vals = self.values.to(device=x.device, dtype=x.dtype)
+        dims = self.dims.to(x.device)
+        g = (x - self.origin.to(x)) / self.voxel_size  # (..., 3) in voxel units
+        inside = ((g >= 0) & (g <= (dims - 1).to(x.dtype))).all(-1)
+        g0 = torch.floor(g).clamp(min=0)
+        g0 = torch.minimum(g0, (dims - 2).clamp(min=0).to(x.dtype))
+        w = (g - g0).clamp(0, 1)  # (..., 3)
+        i0 = g0.long()
+        out = torch.zeros(x.shape[:-1], dtype=x.dtype, device=x.device)
+        for corner in range(8):
+            o = [(corner >> k) & 1 for k in range(3)]
+            ii = [(i0[..., k] + o[k]).clamp(max=int(dims[k]) - 1) for k in range(3)]
+            wk = torch.ones_like(out)
+            for k in range(3):
+                wk = wk * (w[..., k] if o[k] else 1 - w[..., k])
+            out = out + wk * vals[ii[0], ii[1], ii[2]]
+        return torch.where(inside, out, torch.full_like(out, float("inf")))
+
+
+class PartialSDFController(Controller):
+    """MPPI on J = J_g + C * #(t, i: sdf(x_t^i) <= margin), the field fixed from P.
+
+    Args:
+        dynamics: nominal f (B, nx), (B, nu) -> (B, nx).
+        components: (..., nx) -> (..., n, 3).
+        goals: (g, 3); goal_idx: (g,).
+        sdf: the field.
+        nx: state size; mppi_cfg: MPPI (paper: K 3000, T 150); c, r_g, eta: cost weights (eq. 4, 6).
+    """
+
+    def __init__(
+        self,
+        dynamics: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+        components: Callable[[torch.Tensor], torch.Tensor],
+        goals: torch.Tensor,
+        goal_idx: torch.Tensor,
+        sdf: VoxelSDF,
+        nx: int,
+        mppi_cfg: MPPIConfig,
+        c: float,
+        r_g: float,
+        eta: float,
+        margin_m: float,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__()
+        self.mppi_cfg = mppi_cfg
+        self.device = torch.device(device)
+        self.dtype = mppi_cfg.torch_dtype
+        self.nx, self.nu = nx, mppi_cfg.nu
+        self.f, self.components, self.sdf = dynamics, components, sdf
+        self.goals = torch.as_tensor(goals, dtype=self.dtype, device=self.device).reshape(-1, 3)
+        self.goal_idx = torch.as_tensor(goal_idx, dtype=torch.long, device=self.device).reshape(-1)
+        self.c, self.r_g, self.eta, self.margin = float(c), float(r_g), float(eta), float(margin_m)
+        self.mppi = make_mppi(mppi_cfg, nx, self._dynamics, self._cost, self.device)
+        self._x0: torch.Tensor | None = None
+        self._rollout_s = 0.0
+
+    def _dynamics(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        t0 = time.perf_counter()
+        out = self.f(x, u)
+        self._rollout_s += time.perf_counter() - t0
+        return out
+
+    def _cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """states (M, K, T, nx) -> (M, K)."""
+        m, k, t, nx = states.shape
+        full = torch.cat([self._x0.expand(m, k, 1, nx), states], 2).reshape(m * k, t + 1, nx)
+        traj = self.components(full)  # (MK, T + 1, n, 3)
+        j_g = goal_cost(traj, self.goals, self.goal_idx, self.r_g, self.eta)
+        field = self.sdf(traj[:, 1:]) - self.margin  # (MK, T, n)
+        j_c = collision_cost(field, self.c)
+        self._terms = {"J_g": j_g, "J_c": j_c}
+        return (j_g + j_c).reshape(m, k)
+
+    def reset(self, state: torch.Tensor) -> None:
+        self.check_state(state, self.nx)
+        self.mppi.reset()
+
+    def observe(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, frame: Any = None
+    ) -> None:
+        """No online adaptation: the field stays what the partial view gave."""
+        self.check_state(next_state, self.nx, "next_state")
+
+    def command(self, state: torch.Tensor) -> torch.Tensor:
+        state = self.check_state(state, self.nx)
+        t0 = time.perf_counter()
+        self._rollout_s = 0.0
+        x = state.to(self.device, self.dtype)
+        self._x0 = x.reshape(1, 1, 1, self.nx)
+        with torch.no_grad():
+            u = self.mppi.command(x)
+        terms = {k: float((v * self.mppi.omega).sum()) for k, v in self._terms.items()}
+        self.diagnostics.update(
+            plan_s=time.perf_counter() - t0, rollout_s=self._rollout_s,
+            **{f"cost_{k}": v for k, v in terms.items()},
+        )
+        return u.detach()
+
+
+def make_partial_sdf(cfg: Any, binding: Any) -> PartialSDFController:
+    """The baseline for a run config and a bound task with a camera: the field at the task's
+    ``gpis.voxel_size`` (the same grid as the GPIS's voxel prior), margin 1 cm (the rope's radius),
+    MPPI ``cfg.mppi`` (the rope room sets the paper's K 3000, T 150), ``C``, ``r_g``, ``eta`` from
+    ``cfg.cost``."""
+    if binding.scene_cloud is None:
+        raise ValueError(f"the partial-SDF baseline needs the task's point cloud; {cfg.task!r} has no camera")
+    pc = PartialSDFConfig(voxel_size=cfg.gpis.voxel_size)
+    sdf = VoxelSDF(binding.scene_cloud, pc.voxel_size, bounds=binding.voxel_bounds)
+    cc = cfg.cost
+    return PartialSDFController(
+        binding.dynamics, binding.components, binding.goals(), binding.goal_idx, sdf, binding.nx,
+        cfg.mppi, c=cc.c, r_g=cc.r_g, eta=cc.eta, margin_m=pc.margin_m, device=cfg.device,
+    )
