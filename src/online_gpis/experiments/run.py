@@ -4,6 +4,7 @@ A run folder holds::
 
     config.json    resolved RunConfig, git SHA, library versions, machine
     steps.csv      per control step: state, action, contact, cost terms, GPIS size, timings
+                   (while the episode runs: steps.live.jsonl, one JSON record per step)
     summary.json   success, control steps, wall time, controller time statistics
     gpis.npz       the final GPIS data set and hyperparameters (GPIS methods)
     figure.png     the paper's Fig. 2 style plot (walls, trajectory, learned surface, O + arrows)
@@ -12,6 +13,7 @@ A run folder holds::
 from __future__ import annotations
 
 import csv
+import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -268,6 +270,8 @@ def _run_bound(
     ctrl = make_controller(cfg, binding)
     if write_config is not None:  # the inputs are valid: now the run folder may appear
         write_config()
+    # per-step records as they happen (JSON lines); steps.csv is written whole at the end
+    live = (out / "steps.live.jsonl").open("w") if out is not None else None
     dtype = cfg.mppi.torch_dtype
     x = torch.as_tensor(est, dtype=dtype)
     ctrl.reset(x)
@@ -322,6 +326,9 @@ def _run_bound(
             row.update({f"est_{k}": v for k, v in estimator.diagnostics.items() if np.isscalar(v)})
             row.update(_scalars(info, ("success", "in_contact", "distance")))
             rows.append(row)
+            if live is not None:  # progress a person (or a killed run's post-mortem) can read
+                live.write(json.dumps(row, default=float) + "\n")
+                live.flush()
             traj.append(np.asarray(obs, dtype=np.float64))
             ests.append(np.asarray(est, dtype=np.float64))
             if video is not None:
@@ -357,6 +364,9 @@ def _run_bound(
     if has_gpis:
         summary.update(gpis_size=len(gpis), lengthscale=gpis.lengthscale,
                        outputscale=gpis.outputscale, noise=gpis.noise)
+    if live is not None:
+        live.close()
+        (out / "steps.live.jsonl").unlink()
     if out is not None:
         if rows:
             keys = list(dict.fromkeys(k for r in rows for k in r))

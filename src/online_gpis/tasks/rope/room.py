@@ -55,14 +55,18 @@ def rope_tampc_config(env: RopeConfig) -> TAMPCConfig:
 def rope_gpis_config() -> GPISConfig:
     """Table II's rope GPIS column, with the kernel bounds the paper does not give.
 
-    Kernel bounds: links are 4 cm apart and the hook's arm 3 cm thick, so the lengthscale lives
-    between 2 cm and 0.5 m; labels in [-1, 1] about a +1 / -1 voxel prior bound the output scale.
+    Kernel bounds: links are 4 cm apart and the hook's arm 3 cm thick. Measured (seed 0, first 60
+    steps): left free, the refit drifts to a lengthscale of 0.28 m and an output scale of 0.10
+    (most labels are 1 on a +1 prior, so a smooth, quiet field explains them best), too smooth to
+    hold a 3 cm arm: no rollout point ever reached mu + Z sigma <= 0 and J_e shrank with the
+    output scale. So the lengthscale stays within [2, 10] cm and the output scale within
+    [0.2, 2] (labels span [-1, 1] about a +1 / -1 prior).
     """
     return GPISConfig(
         nu=0.5, gamma=1.5, delta=1.0, d_max=3000, zeta=0.75, r_c=0.01,
         prior="voxel", voxel_size=0.02,
-        lengthscale_init=0.06, lengthscale_bounds=(0.02, 0.5),
-        outputscale_init=0.5, outputscale_bounds=(0.05, 2.0),
+        lengthscale_init=0.05, lengthscale_bounds=(0.02, 0.10),
+        outputscale_init=0.5, outputscale_bounds=(0.2, 2.0),
         noise_init=1e-3, noise_bounds=(1e-6, 0.05),
         # rope-scale speed (docs/gpis.md): decisions (J_c's set, O) stay exact; the refit's
         # gradient comes from a random 750-point subset (an approximation of the steering only)
