@@ -3,10 +3,12 @@ nominal rollouts, GPIS queries, eq. 5, MPPI's own work.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_rope_step.py --steps 40 --threads 1
     OMP_NUM_THREADS=2 python benchmarks/bench_rope_step.py --steps 40 --threads 2 --method gpis
+    python benchmarks/bench_rope_step.py --from results/rope10/rope/gpis     # finished trials
 
-Runs one rope episode of ``--steps`` control steps (a real run folder under ``--out``) and prints
-the median of each part per control step over the steps after ``--skip`` (the first steps have a
-small GPIS data set), from the run's ``steps.csv``. Extra ``--set`` overrides are passed on.
+Runs one rope episode of ``--steps`` control steps (a real run folder under ``--out``), or reads
+the finished run folders under ``--from``, and prints the median of each part per control step
+over the steps after ``--skip`` (the first steps have a small GPIS data set), from ``steps.csv``.
+Extra ``--set`` overrides are passed on.
 """
 
 from __future__ import annotations
@@ -42,13 +44,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", default="runs/bench_rope_step")
     p.add_argument("--set", dest="overrides", action="append", default=[])
+    p.add_argument("--from", dest="source", default=None,
+                   help="read the run folders (with steps.csv) under this folder instead of running")
     args = p.parse_args(argv)
-    cfg = make_config("rope", args.method, args.seed,
-                      [f"max_steps={args.steps}", f"threads={args.threads}", "figure=false",
-                       *args.overrides])
-    out = Path(args.out) / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.method}-t{args.threads}"
-    summary = run_episode(cfg, out, progress=True)
-    rows = list(csv.DictReader(open(out / "steps.csv")))[args.skip:]
+    if args.source is not None:
+        files = sorted(Path(args.source).rglob("steps.csv"))
+        if not files:
+            raise SystemExit(f"no steps.csv under {args.source}")
+        rows = [r for f in files for r in list(csv.DictReader(open(f)))[args.skip:]]
+        label = f"{len(files)} run folders under {args.source}"
+    else:
+        cfg = make_config("rope", args.method, args.seed,
+                          [f"max_steps={args.steps}", f"threads={args.threads}", "figure=false",
+                           *args.overrides])
+        out = Path(args.out) / f"{time.strftime('%Y%m%d-%H%M%S')}-{args.method}-t{args.threads}"
+        summary = run_episode(cfg, out, progress=True)
+        rows = list(csv.DictReader(open(out / "steps.csv")))[args.skip:]
+        outcome = "success" if summary["success"] else "no success"
+        label = (f"rope / {args.method} / seed {args.seed} ({outcome} in {summary['steps']} steps), "
+                 f"torch threads {args.threads}, run folder {out}")
     if not rows:
         raise SystemExit(f"no steps after --skip {args.skip}")
 
@@ -58,9 +72,9 @@ def main(argv: list[str] | None = None) -> int:
 
     total = np.median([float(r["env_s"]) + float(r["render_s"]) + float(r["estimator_s"])
                        + float(r["controller_s"]) for r in rows])
-    print(f"\nrope / {args.method} / seed {args.seed}, {len(rows)} steps (after {args.skip}), "
-          f"torch threads {args.threads}, GPIS size {rows[-1].get('gpis_size', '-')}; "
-          f"outcome {'success' if summary['success'] else 'not yet'} after {summary['steps']} steps")
+    sizes = [float(r["gpis_size"]) for r in rows if r.get("gpis_size")]
+    print(f"\n{label}: {len(rows)} steps (after the first {args.skip} of each), median GPIS size "
+          f"{np.median(sizes) if sizes else '-'}")
     print("| part | median per control step (ms) |\n|---|---:|")
     for name, key in PARTS:
         print(f"| {name} | {med(key) * 1e3:.1f} |")
@@ -68,7 +82,6 @@ def main(argv: list[str] | None = None) -> int:
                       for r in rows])
     print(f"| MPPI's own work (sampling, weights; plan - rollouts - cost) | {mppi * 1e3:.1f} |")
     print(f"| **whole control step** | **{total * 1e3:.1f}** |")
-    print(f"run folder: {out}")
     return 0
 
 
