@@ -148,7 +148,11 @@ class GPISMPPIController(Controller):
                     total = total + cc.beta * j_e
                     terms["J_e"] = j_e
             else:
-                score = self.gpis.posterior(roll).mean
+                # the ablation: the mean's sign decides. With a float32 mean (the rope) the
+                # screened call recomputes in float64 every row whose mean could be <= 0, so the
+                # J_c set is the float64 one (the other rows' means are float32, never decisive)
+                mode = "screen" if self.gpis.cfg.mean_precision == "float32" else "none"
+                score = self.gpis.posterior(roll, var=mode).mean
             j_c = collision_cost(score, cc.c)
             t_q = time.perf_counter()
             self._timers["gpis_query_s"] += t_q - t_start
