@@ -145,6 +145,24 @@ def _parse_scalar(text: str) -> Any:
     return num(yaml.safe_load(text))
 
 
+def _is_str_field(cfg: Any, path: str) -> bool:
+    """Whether the dotted ``path`` of ``cfg`` names a field annotated ``str`` (or ``str | None``)."""
+    obj: Any = cfg
+    keys = path.split(".")
+    for k in keys[:-1]:
+        if not dataclasses.is_dataclass(obj) or not hasattr(obj, k):
+            return False
+        obj = getattr(obj, k)
+    if not dataclasses.is_dataclass(obj):
+        return False
+    tp = _field_types(type(obj)).get(keys[-1])
+    if tp is str:
+        return True
+    return typing.get_origin(tp) in (typing.Union, types.UnionType) and set(typing.get_args(tp)) == {
+        str, type(None)
+    }
+
+
 def apply_overrides(cfg: T, overrides: list[str] | dict[str, Any]) -> T:
     """Return a copy of ``cfg`` with dotted overrides applied (``"mppi.horizon=25"``).
 
@@ -158,7 +176,9 @@ def apply_overrides(cfg: T, overrides: list[str] | dict[str, Any]) -> T:
             if "=" not in o:
                 raise ConfigError(f"override {o!r} is not of the form key.path=value")
             k, v = o.split("=", 1)
-            items.append((k.strip(), _parse_scalar(v)))
+            k = k.strip()
+            # a string field takes the text as written (YAML would read "true" or "1e-3" otherwise)
+            items.append((k, v.strip() if _is_str_field(cfg, k) else _parse_scalar(v)))
     data = to_dict(cfg)
     for path, value in items:
         keys = path.split(".")
