@@ -127,10 +127,11 @@ def cmd_figures(args: argparse.Namespace) -> int:
         if not (trial / "summary.json").is_file():
             known = sorted(str(r["key"]) for r in rows if r.get("key"))[:5]
             raise ConfigError(f"no finished trial {key!r} under {results} (keys look like {known})")
-        out = results / f"fig2_{key.replace('/', '_')}.png"
-        print(f"Fig. 2 style plot of {key}: {replot_trial(trial, out)}")
+        out = results / f"fig_{key.replace('/', '_')}.png"
+        print(f"figures of {key} (its task's: Fig. 2 for the peg, Figs. 3 and 4 for the rope): "
+              f"{replot_trial(trial, out)}")
     figs = sorted(results.glob("*/*/seed-*/figure.png"))
-    print(f"per-trial Fig. 2 style plots: {len(figs)} (e.g. {figs[0]})" if figs else "")
+    print(f"per-trial figures: {len(figs)} (e.g. {figs[0]})" if figs else "")
     return 0
 
 
@@ -188,13 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "figures",
-        help="per-task comparison with the paper, and Fig. 2 style plots of chosen trials",
+        help="per-task comparison with the paper, and the figures of chosen trials (Fig. 2-4)",
     )
     p.add_argument("results")
     p.add_argument(
         "--trial", action="append", metavar="KEY",
-        help="redraw this trial's Fig. 2 style plot from its folder, e.g. peg-u/tampc/seed-003 "
-        "(repeatable); written as <results>/fig2_<key>.png",
+        help="redraw this trial's figures from its folder, e.g. peg-u/tampc/seed-003 "
+        "(repeatable); written as <results>/fig_<key>.png (the rope adds fig_<key>_gpis.png)",
     )
     p.set_defaults(func=cmd_figures)
     return parser

@@ -81,8 +81,8 @@ def test_figures_redraws_a_chosen_trial_from_its_folder(tmp_path, capsys):
     run_episode(cfg, res / "point" / "gpis" / "seed-003", progress=False)
     assert main(["figures", str(res), "--trial", "point/gpis/seed-003"]) == 0
     out = capsys.readouterr().out
-    fig2 = res / "fig2_point_gpis_seed-003.png"
-    assert "Fig. 2 style plot of point/gpis/seed-003" in out and fig2.is_file()
+    fig2 = res / "fig_point_gpis_seed-003.png"
+    assert "figures of point/gpis/seed-003" in out and fig2.is_file()
     # the redrawn plot (trajectory, surface and O rebuilt from the files) is the episode's own
     a = mpimg.imread(res / "point" / "gpis" / "seed-003" / "figure.png")
     b = mpimg.imread(fig2)

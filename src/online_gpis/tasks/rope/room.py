@@ -260,9 +260,11 @@ def plot_gpis_voxels(path: Path, record: EpisodeRecord, voxel_m: float = 0.025) 
 
 
 def plot_episode(path: Path, record: EpisodeRecord) -> list[Path]:
-    """The rope's figures: ``path`` (Fig. 3 camera view) and ``gpis.png`` beside it (Fig. 4)."""
+    """The rope's figures: ``path`` (Fig. 3 camera view) and, beside it, ``gpis.png`` (Fig. 4; named
+    ``<stem>_gpis.png`` when ``path`` is not a run folder's ``figure.png``)."""
     path = Path(path)
     out = [plot_camera_view(path, record)]
     if record.gpis is not None:
-        out.append(plot_gpis_voxels(path.with_name("gpis.png"), record))
+        name = "gpis.png" if path.name == "figure.png" else f"{path.stem}_gpis.png"
+        out.append(plot_gpis_voxels(path.with_name(name), record))
     return out
