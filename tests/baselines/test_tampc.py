@@ -332,7 +332,8 @@ def test_make_tampc_reads_task_mppi_and_error_scale():
         tampc=task_room("peg-u").default_config("peg-u", "tampc").tampc,
     )
     binding = SimpleNamespace(
-        dynamics=Model().predict, goals=lambda: torch.tensor([[0.0, 0.2, 0.19]]), nx=5
+        dynamics=Model().predict, goals=lambda: torch.tensor([[0.0, 0.2, 0.19]]), nx=5,
+        goal_idx=torch.tensor([0]),
     )
     ctrl = make_tampc(cfg, binding)
     assert ctrl.cfg.speed_window == 15 and ctrl.mppi["nominal"].K == 64 and ctrl.mppi["local"].T == 15
