@@ -36,3 +36,20 @@ def test_sdf_errors_name_the_problem():
         VoxelSDF(np.zeros((3, 3)), 0.0)
     with pytest.raises(ValueError, match="inside the SDF bounds"):
         VoxelSDF(np.ones((3, 3)) * 5, 0.01, bounds=((0, 0, 0), (1, 1, 1)))
+
+
+def test_lookup_is_trilinear_interpolation():
+    rng = np.random.default_rng(0)
+    sdf = VoxelSDF(rng.uniform(0, 1, (500, 3)), 0.05)
+    q = torch.as_tensor(rng.uniform(0.1, 0.9, (40, 3)))
+    g = (q - sdf.origin) / sdf.voxel_size
+    i0 = g.floor().long()
+    w = g - i0
+    ref = torch.zeros(40, dtype=torch.float64)
+    for corner in range(8):
+        o = [(corner >> k) & 1 for k in range(3)]
+        wk = torch.ones(40, dtype=torch.float64)
+        for k in range(3):
+            wk = wk * (w[:, k] if o[k] else 1 - w[:, k])
+        ref += wk * sdf.values[i0[:, 0] + o[0], i0[:, 1] + o[1], i0[:, 2] + o[2]]
+    assert torch.allclose(sdf(q), ref, atol=1e-12)

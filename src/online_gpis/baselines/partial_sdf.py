@@ -83,23 +83,18 @@ class VoxelSDF:
         self.dims = torch.as_tensor(dims)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """Field values (...) at x (..., 3) by trilinear interpolation; +inf outside the grid."""
+        """Field values (...) at x (..., 3) by trilinear interpolation (``grid_sample``, one fused
+        call); +inf outside the grid."""
+        import torch.nn.functional as F
+
         vals = self.values.to(device=x.device, dtype=x.dtype)
-        dims = self.dims.to(x.device)
-        g = (x - self.origin.to(x)) / self.voxel_size  # (..., 3) in voxel units
-        inside = ((g >= 0) & (g <= (dims - 1).to(x.dtype))).all(-1)
-        g0 = torch.floor(g).clamp(min=0)
-        g0 = torch.minimum(g0, (dims - 2).clamp(min=0).to(x.dtype))
-        w = (g - g0).clamp(0, 1)  # (..., 3)
-        i0 = g0.long()
-        out = torch.zeros(x.shape[:-1], dtype=x.dtype, device=x.device)
-        for corner in range(8):
-            o = [(corner >> k) & 1 for k in range(3)]
-            ii = [(i0[..., k] + o[k]).clamp(max=int(dims[k]) - 1) for k in range(3)]
-            wk = torch.ones_like(out)
-            for k in range(3):
-                wk = wk * (w[..., k] if o[k] else 1 - w[..., k])
-            out = out + wk * vals[ii[0], ii[1], ii[2]]
+        dims = self.dims.to(device=x.device, dtype=x.dtype)
+        g = (x - self.origin.to(x)) / self.voxel_size  # (..., 3) in voxel units (0 = first centre)
+        inside = ((g >= 0) & (g <= dims - 1)).all(-1)
+        norm = 2.0 * g / (dims - 1).clamp_min(1) - 1.0  # align_corners=True coordinates
+        grid = norm.reshape(1, -1, 1, 1, 3).flip(-1)  # grid_sample wants (W, H, D) = (k, j, i)
+        out = F.grid_sample(vals[None, None], grid, mode="bilinear", padding_mode="border",
+                            align_corners=True).reshape(x.shape[:-1])
         return torch.where(inside, out, torch.full_like(out, float("inf")))
 
 
