@@ -392,3 +392,23 @@ def test_run_episode_smoke(tmp_path):
     header = (tmp_path / "steps.csv").read_text().splitlines()[0].split(",")
     assert {"mode", "n_traps", "trap_weight", "plan_s"} <= set(header)
 
+
+
+def test_make_tampc_puts_the_goal_at_the_goal_components_entries():
+    """The rope's goal component is link 12: its state entries 36:39 hold the goal."""
+    cfg = SimpleNamespace(
+        task="rope", seed=0, device="cpu", mppi=MPPIConfig(samples=16, horizon=3, noise_sigma=(0.1,) * 2,
+                                                         u_min=(-1.0,) * 2, u_max=(1.0,) * 2),
+        tampc=TAMPCConfig(goal_q=(0.0,) * 36 + (1.0,) * 3 + (0.0,) * 3, distance_idx=(36, 37, 38)),
+    )
+    binding = SimpleNamespace(
+        dynamics=lambda x, u: x, goals=lambda: torch.tensor([[0.75, 0.0, 0.95]]), nx=42,
+        goal_idx=torch.tensor([12]),
+    )
+    ctrl = make_tampc(cfg, binding)
+    expect = torch.zeros(42, dtype=ctrl.goal.dtype)
+    expect[36:39] = torch.tensor([0.75, 0.0, 0.95])
+    assert torch.equal(ctrl.goal, expect)
+    binding.goal_idx = torch.tensor([20])
+    with pytest.raises(ValueError, match="no state entries"):
+        make_tampc(cfg, binding)

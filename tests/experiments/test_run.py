@@ -131,3 +131,29 @@ def test_device_must_exist_here(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(ConfigError, match="CUDA is not available"):
         check_device("cuda:0")
+
+
+def test_live_records_while_running_and_after_a_crash(tmp_path, monkeypatch):
+    """steps.live.jsonl holds every finished step while the episode runs (kept if it dies) and is
+    replaced by steps.csv at the end."""
+    import json as _json
+
+    from online_gpis.tasks.point import PointEnv
+
+    cfg = make_config("point", "mppi", 0, ["mppi.samples=32", "max_steps=4", "figure=false"])
+    run_episode(cfg, tmp_path / "ok", progress=False)
+    assert (tmp_path / "ok" / "steps.csv").is_file()
+    assert not (tmp_path / "ok" / "steps.live.jsonl").exists()
+    real_step, calls = PointEnv.step, []
+
+    def dying_step(self, action):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("simulator died")
+        return real_step(self, action)
+
+    monkeypatch.setattr(PointEnv, "step", dying_step)
+    with pytest.raises(RuntimeError, match="simulator died"):
+        run_episode(cfg, tmp_path / "dead", progress=False)
+    rows = [_json.loads(line) for line in open(tmp_path / "dead" / "steps.live.jsonl")]
+    assert [r["t"] for r in rows] == [1, 2]

@@ -156,3 +156,32 @@ def test_camera_validation():
         VisualLabeller(cam, np.ones((80, 100)), np.zeros((0, 3)), 0.01)
     with pytest.raises(ValueError, match="r_c"):
         VisualLabeller(cam, np.ones((80, 100)), np.zeros((1, 3)), 0.0)
+
+
+def test_unproject_inverts_project():
+    cam = _camera()
+    p = np.array([[0.1, -0.2, 0.3], [-0.4, 0.25, 1.2], [0.0, 0.0, 0.0]])
+    u, v, z = cam.project(p)
+    np.testing.assert_allclose(cam.unproject(u, v, z), p, atol=1e-12)
+
+
+def test_frame_hides_what_the_robot_covers_now():
+    from online_gpis.gpis.labels import Frame
+
+    cam = _camera()
+    depth = np.full((80, 100), 2.0)  # D: the floor
+    lab = VisualLabeller(cam, depth, np.array([[5.0, 5.0, 5.0]]), r_c=0.01)
+    pts = np.array([[0.2, 0.1, 1.0], [-0.2, -0.1, 1.0]])  # both in front of D
+    now = depth.copy()
+    u, v, _ = cam.project(pts[:1])
+    now[int(v[0]) - 2 : int(v[0]) + 3, int(u[0]) - 2 : int(u[0]) + 3] = 0.5  # an arm in front of point 0
+    frame = Frame(now, np.zeros_like(now, dtype=bool), cam)
+    assert lab(pts).visible.tolist() == [True, True]
+    assert lab(pts, frame).visible.tolist() == [False, True]
+    with pytest.raises(ValueError, match="must match the camera"):
+        Frame(np.zeros((3, 3)), np.zeros((3, 3), bool), cam)
+    # the object's pixels back-project onto the object
+    mask = np.zeros((80, 100), bool)
+    mask[30, 70] = True
+    pts_obj = Frame(np.full((80, 100), 1.0), mask, cam).object_points()
+    np.testing.assert_allclose(pts_obj, [[0.205, 0.095, 1.0]], atol=1e-9)

@@ -24,7 +24,7 @@ import torch
 
 from online_gpis.config import check
 from online_gpis.control.base import Controller
-from online_gpis.control.costs import collision_cost, goal_cost
+from online_gpis.control.costs import collision_cost, component_trajectories, goal_cost
 from online_gpis.control.mppi import MPPIConfig, make_mppi
 from online_gpis.gpis.data import check_point_cloud
 
@@ -145,9 +145,8 @@ class PartialSDFController(Controller):
 
     def _cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """states (M, K, T, nx) -> (M, K)."""
-        m, k, t, nx = states.shape
-        full = torch.cat([self._x0.expand(m, k, 1, nx), states], 2).reshape(m * k, t + 1, nx)
-        traj = self.components(full)  # (MK, T + 1, n, 3)
+        m, k = states.shape[:2]
+        traj = component_trajectories(self._x0, states, self.components)  # (MK, T + 1, n, 3)
         j_g = goal_cost(traj, self.goals, self.goal_idx, self.r_g, self.eta)
         field = self.sdf(traj[:, 1:]) - self.margin  # (MK, T, n)
         j_c = collision_cost(field, self.c)

@@ -9,7 +9,27 @@ motion ``x_t - x_{t-1}`` exists for every ``t = 1..T``. Every function returns `
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
+
+
+def component_trajectories(
+    x0: torch.Tensor, states: torch.Tensor, components: Callable[[torch.Tensor], torch.Tensor]
+) -> torch.Tensor:
+    """The costs' input from pytorch_mppi's rollouts: the start state prepended, mapped to components.
+
+    Args:
+        x0: (nx,) or (1, 1, 1, nx) the state the plan starts from.
+        states: (M, K, T, nx) rollout states (pytorch_mppi's terminal-cost input).
+        components: (..., nx) -> (..., n, 3).
+
+    Returns:
+        (M K, T + 1, n, 3), step 0 the start.
+    """
+    m, k, t, nx = states.shape
+    full = torch.cat([x0.reshape(1, 1, 1, nx).expand(m, k, 1, nx), states], dim=2)
+    return components(full.reshape(m * k, t + 1, nx))
 
 
 def goal_cost(

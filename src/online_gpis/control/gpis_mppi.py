@@ -25,7 +25,13 @@ import torch
 
 from online_gpis.config import check
 from online_gpis.control.base import Controller
-from online_gpis.control.costs import collision_cost, exploration_cost, goal_cost, obstacle_cost
+from online_gpis.control.costs import (
+    collision_cost,
+    component_trajectories,
+    exploration_cost,
+    goal_cost,
+    obstacle_cost,
+)
 from online_gpis.control.mppi import MPPIConfig, make_mppi
 from online_gpis.gpis.labels import Frame, VisualLabeller, clean_labels, dynamics_labels
 from online_gpis.gpis.model import GPIS
@@ -123,10 +129,8 @@ class GPISMPPIController(Controller):
     def _trajectory_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """states (M, K, T, nx) -> cost (M, K)."""
         t_start = time.perf_counter()
-        m, k, t, nx = states.shape
-        x0 = self._x0.expand(m, k, 1, nx)
-        full = torch.cat([x0, states], dim=2).reshape(m * k, t + 1, nx)  # (MK, T+1, nx)
-        traj = self.components(full)  # (MK, T+1, n, 3)
+        m, k = states.shape[:2]
+        traj = component_trajectories(self._x0, states, self.components)  # (MK, T+1, n, 3)
         cc = self.cost_cfg
         j_g = goal_cost(traj, self.goals, self.goal_idx, cc.r_g, cc.eta)
         total = j_g
