@@ -268,4 +268,4 @@ def test_table_and_figures_on_a_folder_without_trials(tmp_path, capsys):
     _fails(capsys, ["table", str(empty)], f"no finished trials under {empty}")
     _fails(capsys, ["figures", str(empty)], f"no finished trials under {empty}")
     assert _files(empty) == []
-    _fails(capsys, ["table", str(tmp_path / "nope")], "does not exist")
+    _fails(capsys, ["table", str(tmp_path / "nope")], "no such results folder or trials.csv")

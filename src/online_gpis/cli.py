@@ -2,7 +2,7 @@
 
     online-gpis run --task peg-t --method gpis --seed 0          one episode -> run folder
     online-gpis sweep --tasks peg-u,peg-t --methods gpis --trials 30 --out results/peg
-    online-gpis table results/peg                                Table I (Markdown + CSV)
+    online-gpis table results/peg results/rope --out results/all  Table I (Markdown + CSV)
     online-gpis figures results/peg                              comparison plots
     online-gpis config --task peg-u --method gpis                print the resolved config
 
@@ -92,45 +92,65 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_table(args: argparse.Namespace) -> int:
-    from online_gpis.experiments.table import TRIALS_CSV, collect, write_table, write_trials_csv
+def _table_sources(args: argparse.Namespace) -> tuple[list[dict], Path]:
+    """The trial rows of ``args.results`` (results folders and trials.csv files) and the
+    folder the outputs go to (``--out``, or the one results folder)."""
+    from online_gpis.experiments.table import DamagedTrials, gather
 
-    results = Path(args.results)
-    if not results.is_dir():
-        raise ConfigError(f"results folder {results} does not exist")
-    rows = collect(results, write_csv=False)  # damaged trials: one line naming them, no files
+    sources = [Path(s) for s in args.results]
+    for s in sources:
+        if not s.exists():
+            raise ConfigError(f"{s}: no such results folder or trials.csv")
+    if args.out is not None:
+        out = Path(args.out)
+    elif len(sources) == 1 and sources[0].is_dir():
+        out = sources[0]
+    else:
+        raise ConfigError("several sources or a trials.csv: name the folder to write to with --out")
+    try:
+        rows = gather(sources)
+    except DamagedTrials:
+        raise
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     if not rows:
+        names = ", ".join(str(s) for s in sources)
         raise ConfigError(
-            f"no finished trials under {results} (a sweep writes <task>/<method>/seed-NNN/summary.json)"
+            f"no finished trials under {names} (a sweep writes <task>/<method>/seed-NNN/summary.json)"
         )
-    write_trials_csv(rows, results / TRIALS_CSV)
-    print(write_table(results, rows))
+    return rows, out
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from online_gpis.experiments.table import TRIALS_CSV, write_table, write_trials_csv
+
+    rows, out = _table_sources(args)  # damaged trials: one line naming them, no files
+    out.mkdir(parents=True, exist_ok=True)
+    write_trials_csv(rows, out / TRIALS_CSV)
+    print(write_table(out, rows))
     return 0
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
     from online_gpis.experiments.plots import plot_comparison
-    from online_gpis.experiments.table import collect
 
-    results = Path(args.results)
-    if not results.is_dir():
-        raise ConfigError(f"results folder {results} does not exist")
-    rows = collect(results, write_csv=False)  # figures write images only
-    if not rows:
-        raise ConfigError(f"no finished trials under {results}")
-    path = plot_comparison(rows, results / "comparison.png")
+    rows, out = _table_sources(args)  # figures write images only
+    out.mkdir(parents=True, exist_ok=True)
+    path = plot_comparison(rows, out / "comparison.png")
     print(f"comparison: {path}")
+    folders = [Path(s) for s in args.results if Path(s).is_dir()]
     for key in args.trial or []:
         from online_gpis.experiments.figures import replot_trial
 
-        trial = results / key
-        if not (trial / "summary.json").is_file():
+        found = [f / key for f in folders if (f / key / "summary.json").is_file()]
+        if not found:
             known = sorted(str(r["key"]) for r in rows if r.get("key"))[:5]
-            raise ConfigError(f"no finished trial {key!r} under {results} (keys look like {known})")
-        out = results / f"fig_{key.replace('/', '_')}.png"
+            where = ", ".join(str(f) for f in folders) or "no results folder (only trials.csv files)"
+            raise ConfigError(f"no finished trial {key!r} under {where} (keys look like {known})")
+        img = out / f"fig_{key.replace('/', '_')}.png"
         print(f"figures of {key} (its task's: Fig. 2 for the peg, Figs. 3 and 4 for the rope): "
-              f"{replot_trial(trial, out)}")
-    figs = sorted(results.glob("*/*/seed-*/figure.png"))
+              f"{replot_trial(found[0], img)}")
+    figs = sorted(p for f in folders for p in f.glob("*/*/seed-*/figure.png"))
     print(f"per-trial figures: {len(figs)} (e.g. {figs[0]})" if figs else "")
     return 0
 
@@ -183,15 +203,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("table", help="Table I from a results folder (writes table1.md/.csv)")
-    p.add_argument("results")
+    sources_help = (
+        "results folders of sweeps and/or trials.csv files (e.g. the committed "
+        "docs/results/*_trials.csv); several together make one table"
+    )
+    out_help = "folder for the outputs (default: the one results folder; needed with several)"
+    p = sub.add_parser("table", help="Table I from results folders (writes table1.md/.csv, trials.csv)")
+    p.add_argument("results", nargs="+", help=sources_help)
+    p.add_argument("--out", default=None, help=out_help)
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser(
         "figures",
         help="per-task comparison with the paper, and the figures of chosen trials (Fig. 2-4)",
     )
-    p.add_argument("results")
+    p.add_argument("results", nargs="+", help=sources_help)
+    p.add_argument("--out", default=None, help=out_help)
     p.add_argument(
         "--trial", action="append", metavar="KEY",
         help="redraw this trial's figures from its folder, e.g. peg-u/tampc/seed-003 "

@@ -164,3 +164,70 @@ def test_load_trial_checks_the_files_its_summary_lists(tmp_path: Path) -> None:
     (d / "summary.json").write_text("[1, 2]")
     with pytest.raises(DamagedTrial, match="holds list"):
         load_trial(d)
+
+
+def _write_trials(root: Path, rows: list[dict]) -> None:
+    for r in rows:
+        d = root / r["key"]
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps(r))
+
+
+def test_trials_csv_reads_back_what_collect_wrote(tmp_path: Path) -> None:
+    from online_gpis.experiments.table import read_trials_csv
+
+    rows = [_row("peg-u", "gpis", 0, True, 40) | {"overrides": ["gpis.zeta=0.9"], "wall_s": 1.5},
+            _row("peg-u", "gpis", 1, False, 500) | {"overrides": []}]
+    _write_trials(tmp_path / "a", rows)
+    collect(tmp_path / "a")
+    back = read_trials_csv(tmp_path / "a" / "trials.csv")
+    assert [(r["seed"], r["success"], r["steps"], r["overrides"]) for r in back] == [
+        (0, True, 40, ["gpis.zeta=0.9"]), (1, False, 500, [])]
+    assert back[0]["wall_s"] == 1.5 and back[0]["status"] == "ok"
+    assert make_table(back) == make_table(collect(tmp_path / "a", write_csv=False))
+    (tmp_path / "bad.csv").write_text("task,method\npeg-u,gpis\n")
+    with pytest.raises(ValueError, match="not a trials.csv"):
+        read_trials_csv(tmp_path / "bad.csv")
+
+
+def test_variants_are_rows_of_their_own() -> None:
+    from online_gpis.experiments.table import row_variant
+
+    tracked = _row("rope", "gpis", 0, True, 90) | {"estimator": "cdcpd", "overrides": ["estimator=cdcpd"]}
+    true = _row("rope", "gpis", 0, True, 80) | {"estimator": "true", "overrides": []}
+    tuned = _row("peg-u", "tampc", 0, True, 80) | {"overrides": ["tampc.renorm=paper"]}
+    assert row_variant(tracked) == ""  # the rope's default state source is the tracker
+    assert row_variant(true) == "state=true"
+    assert row_variant(tuned) == "tampc.renorm=paper"
+    table = make_table([tracked, true, tuned])
+    assert [(r["task"], r["method"], r["variant"], r["steps_mean"]) for r in table] == [
+        ("peg-u", "tampc", "tampc.renorm=paper", 80.0), ("rope", "gpis", "", 90.0),
+        ("rope", "gpis", "state=true", 80.0)]
+    assert "| rope | gpis [state=true] | 1 |" in format_markdown(table)
+
+
+def test_gather_joins_folders_and_csvs_and_refuses_duplicates(tmp_path: Path) -> None:
+    from online_gpis.experiments.table import gather
+
+    _write_trials(tmp_path / "peg", [_row("peg-u", "gpis", s, True, 40 + s) for s in range(3)])
+    _write_trials(tmp_path / "rope", [_row("rope", "tampc", 0, False, 500) | {"estimator": "cdcpd"}])
+    collect(tmp_path / "peg")
+    rows = gather([tmp_path / "peg" / "trials.csv", tmp_path / "rope"])
+    assert [(r["task"], r["seed"]) for r in rows] == [("peg-u", 0), ("peg-u", 1), ("peg-u", 2), ("rope", 0)]
+    with pytest.raises(ValueError, match="peg-u/gpis/seed-000 is in both"):
+        gather([tmp_path / "peg", tmp_path / "peg" / "trials.csv"])
+    with pytest.raises(FileNotFoundError):
+        gather([tmp_path / "nope"])
+
+
+def test_table_cli_takes_several_sources(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from online_gpis.cli import main
+
+    _write_trials(tmp_path / "peg", [_row("peg-u", "gpis", 0, True, 40)])
+    _write_trials(tmp_path / "rope", [_row("rope", "gpis", 0, True, 90) | {"estimator": "cdcpd"}])
+    assert main(["table", str(tmp_path / "peg"), str(tmp_path / "rope")]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert main(["table", str(tmp_path / "peg"), str(tmp_path / "rope"), "--out", str(tmp_path / "all")]) == 0
+    md = (tmp_path / "all" / "table1.md").read_text()
+    assert "| peg-u | gpis | 1 |" in md and "| rope | gpis | 1 |" in md
+    assert len(list(csv.DictReader((tmp_path / "all" / "trials.csv").open()))) == 2

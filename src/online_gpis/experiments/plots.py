@@ -90,6 +90,7 @@ def plot_comparison(
     for j, task in enumerate(tasks):
         entries = [r for r in table if r["task"] == task]
         methods = [r["method"] for r in entries]
+        variants = [r.get("variant") or "" for r in entries]
         x = np.arange(len(methods), dtype=float)  # (n_methods,)
         ax_s, ax_t = axes[0, j], axes[1, j]
 
@@ -104,7 +105,10 @@ def plot_comparison(
             ax_t.bar(x + offset, mid, width, yerr=err, capsize=3, **style)
         ax_s.set_ylim(0.0, 1.05)
         ax_s.set_title(TASK_NAMES.get(task, task))
-        names = [METHOD_NAMES.get(m, m) for m in methods]
+        names = [
+            METHOD_NAMES.get(m, m) + (f"\n[{v}]" if v else "")
+            for m, v in zip(methods, variants, strict=True)
+        ]
         for ax in (ax_s, ax_t):
             ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
         if j == 0:

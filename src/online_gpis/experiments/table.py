@@ -56,6 +56,7 @@ _CSV_EXCLUDE = frozenset({"traceback"})
 TABLE_COLUMNS: tuple[str, ...] = (
     "task",
     "method",
+    "variant",
     "n",
     "n_errors",
     "n_valid",
@@ -320,6 +321,120 @@ def collect(out: str | Path, write_csv: bool = True, skip_damaged: bool = False)
     return rows
 
 
+# --------------------------------------------------------------------------- trials.csv in
+def _parse_cell(column: str, text: str) -> Any:
+    """A ``trials.csv`` cell back as the summary value it was written from."""
+    if text == "":
+        return None
+    if column == "success":
+        if text not in ("True", "False"):
+            raise ValueError(f"success must be True or False, got {text!r}")
+        return text == "True"
+    if column in ("steps", "seed"):
+        return int(text)
+    if text[0] in "[{":
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            return text
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_trials_csv(path: str | Path) -> list[dict[str, Any]]:
+    """The trial rows of a ``trials.csv`` (as :func:`write_trials_csv` wrote them).
+
+    Raises:
+        ValueError: the file lacks the columns Table I needs, or a cell cannot be read.
+    """
+    path = Path(path)
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        need = {"key", "task", "method", "seed", "status", "success", "steps"}
+        missing = need - set(reader.fieldnames or ())
+        if missing:
+            raise ValueError(f"{path}: not a trials.csv (no column {sorted(missing)})")
+        rows = []
+        for i, r in enumerate(reader, start=2):
+            try:
+                rows.append({k: _parse_cell(k, v) for k, v in r.items()})
+            except ValueError as e:
+                raise ValueError(f"{path}:{i}: {e}") from None
+    return rows
+
+
+def _overrides(row: dict[str, Any]) -> list[str]:
+    ov = row.get("overrides") or []
+    if isinstance(ov, str):
+        ov = json.loads(ov) if ov.startswith("[") else [ov]
+    return [str(o) for o in ov]
+
+
+_DEFAULT_ESTIMATOR: dict[str, str | None] = {}
+
+
+def _default_estimator(task: str) -> str | None:
+    if task not in _DEFAULT_ESTIMATOR:
+        try:
+            from online_gpis.tasks.base import task_room
+
+            _DEFAULT_ESTIMATOR[task] = task_room(task).default_config(task, "gpis").estimator
+        except Exception:  # a task this install does not know: no default to compare with
+            _DEFAULT_ESTIMATOR[task] = None
+    return _DEFAULT_ESTIMATOR[task]
+
+
+def row_variant(row: dict[str, Any]) -> str:
+    """What sets a trial apart from its task's and method's defaults, as a row label ("" for
+    none): the state estimator where it is not the task's default (``state=true`` is a rope
+    run on the simulator's state), then the sweep's other ``--set`` overrides, sorted."""
+    parts = []
+    est = row.get("estimator")
+    if est and est != _default_estimator(str(row.get("task"))):
+        parts.append(f"state={est}")
+    parts += sorted(o for o in _overrides(row) if not o.startswith("estimator="))
+    return ", ".join(parts)
+
+
+def gather(sources: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """Trial rows from results folders (:func:`collect`, damaged trials raise) and
+    ``trials.csv`` files together, sorted like :func:`scan`'s.
+
+    Raises:
+        FileNotFoundError: a source does not exist.
+        ValueError: the same trial (task, method, variant, seed) comes from two sources.
+    """
+    rows: list[dict[str, Any]] = []
+    seen: dict[tuple[str, str, str, int], Path] = {}
+    for src in sources:
+        src = Path(src)
+        if src.is_dir():
+            got = collect(src, write_csv=False)
+        elif src.is_file():
+            got = read_trials_csv(src)
+        else:
+            raise FileNotFoundError(f"{src}: no such results folder or trials.csv")
+        for r in got:
+            k = (str(r["task"]), str(r["method"]), row_variant(r), int(r.get("seed") or 0))
+            if k in seen:
+                raise ValueError(
+                    f"trial {k[0]}/{k[1]}/seed-{k[3]:03d}" + (f" [{k[2]}]" if k[2] else "")
+                    + f" is in both {seen[k]} and {src}"
+                )
+            seen[k] = src
+        rows += got
+    rows.sort(
+        key=lambda r: (
+            *order_key(str(r.get("task", "")), str(r.get("method", ""))),
+            row_variant(r),
+            int(r.get("seed", 0) or 0),
+        )
+    )
+    return rows
+
+
 # --------------------------------------------------------------------------- aggregating
 def _is_error(row: dict[str, Any]) -> bool:
     return row.get("status", "ok") != "ok"
@@ -339,28 +454,29 @@ def make_table(
         include_paper_only: also emit paper entries we have no trial for (``n == 0``).
 
     Returns:
-        One dict per (task, method), keys :data:`TABLE_COLUMNS`: ``n`` trials, ``n_errors``
+        One dict per (task, method, variant) (:func:`row_variant`), keys :data:`TABLE_COLUMNS`:
+        ``n`` trials, ``n_errors``
         (excluded from the statistics), ``n_valid = n - n_errors``, ``n_success``,
         ``success_rate`` with Wilson ``success_lo``/``success_hi``, ``steps_mean`` and
         ``steps_ci`` (half-width) over the ``steps_n`` successful trials, and the paper's
         ``paper_success`` (Wilson bounds for its 30 trials), ``paper_steps_mean``,
         ``paper_steps_ci``; missing values are ``None``.
     """
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in rows:
-        groups.setdefault((str(r["task"]), str(r["method"])), []).append(r)
+        groups.setdefault((str(r["task"]), str(r["method"]), row_variant(r)), []).append(r)
     if include_paper_only:
         from online_gpis.experiments.paper import TABLE1
 
         for p in TABLE1:
-            groups.setdefault((p.task, p.method), [])
+            groups.setdefault((p.task, p.method, ""), [])
 
     def nan_to_none(x: float) -> float | None:
         return None if x is None or math.isnan(x) else x
 
     table: list[dict[str, Any]] = []
-    for task, method in sorted(groups, key=lambda tm: order_key(*tm)):
-        trials = groups[(task, method)]
+    for task, method, variant in sorted(groups, key=lambda g: (*order_key(g[0], g[1]), g[2])):
+        trials = groups[(task, method, variant)]
         valid = [r for r in trials if not _is_error(r)]
         successes = [r for r in valid if bool(r.get("success"))]
         lo, hi = wilson_interval(len(successes), len(valid), confidence)
@@ -373,6 +489,7 @@ def make_table(
             {
                 "task": task,
                 "method": method,
+                "variant": variant,
                 "n": len(trials),
                 "n_errors": len(trials) - len(valid),
                 "n_valid": len(valid),
@@ -425,10 +542,11 @@ def format_markdown(table: Sequence[dict[str, Any]], confidence: float = 0.95) -
             else _fmt_steps(r["paper_steps_mean"], r["paper_steps_ci"])
         )
         steps = _fmt_steps(r["steps_mean"], r["steps_ci"])
+        method = r["method"] + (f" [{r['variant']}]" if r.get("variant") else "")
         if r["steps_n"] == 1:
             steps += " (1 trial, no CI)"
         lines.append(
-            f"| {r['task']} | {r['method']} | {r['n']} | {r['n_errors']} | {ours} | {paper_s} "
+            f"| {r['task']} | {method} | {r['n']} | {r['n_errors']} | {ours} | {paper_s} "
             f"| {steps} | {paper_steps} |"
         )
     n_err = sum(r["n_errors"] for r in table)
@@ -437,7 +555,9 @@ def format_markdown(table: Sequence[dict[str, Any]], confidence: float = 0.95) -
         f"Success: fraction of the trials without error that reached the goal, with a {pct} "
         f"Wilson score interval. Steps: mean over successful trials with a {pct} t-distribution "
         "half-width. "
-        "Paper values are from Table I of the paper (30 trials each).",
+        "Paper values are from Table I of the paper (30 trials each). A method in brackets "
+        "is run with what the brackets say instead of its task's defaults (`state=true`: on "
+        "the simulator's state instead of the tracked one).",
         "",
         f"Trials with status error ({n_err} in total) are counted in the Errors column and "
         "excluded from the success rate and step statistics.",

@@ -95,7 +95,9 @@ def default_config(task: str, method: str) -> TaskDefaults:
         tampc=rope_tampc_config(env),
         max_steps=env.max_steps,
         env={k: v for k, v in to_dict(env).items() if k != "max_steps"},
-        estimator="true",
+        # the paper tracks the rope (CDCPD2-style, tracking/cdcpd.py); --set estimator=true gives
+        # the simulator's state instead
+        estimator="cdcpd",
     )
 
 
