@@ -1,4 +1,4 @@
-"""TAMPC (Zhong, Zhang, Fazeli, Berenson, RA-L 2021), rebuilt from the facts in specs/tampc.md.
+"""TAMPC (Zhong, Zhang, Fazeli, Berenson, RA-L 2021), rebuilt from the facts in docs/tampc.md.
 
 A controller for escaping traps in novel environments, on the same MPPI (pytorch_mppi) as the
 GPIS method. Three modes:
@@ -103,7 +103,7 @@ class TAMPCConfig:
     #: cost (a): the last this many nominal states; cost (b): this many largest-move states
     n_nominal_targets: int = 5
     n_free_targets: int = 4
-    #: also charge the trap cost in recovery (not in the spec; off by default)
+    #: also charge the trap cost in recovery (not part of TAMPC's recovery costs; off by default)
     recovery_trap_cost: bool = False
     # --- bandit over the blend of the two recovery costs
     bandit_arms: int = 100

@@ -12,8 +12,9 @@ from online_gpis.config import check
 class PegConfig:
     """Physics, geometry and control numbers of the peg-in-hole scene (SI units).
 
-    The defaults follow ``specs/peg_in_hole.md``; ``docs/peg_task.md`` records the choices that
-    differ from it (rigid grasp, gantry drive, gains).
+    The defaults follow the TAMPC peg-in-hole setup, whose facts ``docs/peg_task.md`` lists (section
+    "The setup the defaults follow") together with the choices that differ from it (rigid grasp,
+    gantry drive, gains).
     """
 
     # --- simulation ---

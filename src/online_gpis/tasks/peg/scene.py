@@ -9,7 +9,7 @@ The gripper is one fixed-base multibody built from primitives::
 The three prismatic gantry joints are position-controlled with a force cap of
 ``PegConfig.max_force_n`` per axis, so translation is force-limited while the hand (and the peg
 it holds) cannot rotate at all. The peg is rigidly grasped: it is a child link of the hand on a
-fixed joint (the rigid-grasp fallback of the spec; links of one multibody do not collide), and
+fixed joint (the setup's rigid-grasp fallback; links of one multibody do not collide), and
 the planar reaction is the force of that joint. ``docs/peg_task.md`` explains the choice.
 
 :class:`PegScene` holds the body ids and offers named geometric queries; it owns no task logic.

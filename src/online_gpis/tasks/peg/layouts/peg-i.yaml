@@ -1,4 +1,4 @@
-# Peg-I: one straight bar between the start and the hole (spec: peg_in_hole.md).
+# Peg-I: one straight bar between the start and the hole (docs/peg_task.md, "Layouts").
 # Boxes: centre [x, y, z] (m), size [sx, sy, sz] full extents (m), yaw (rad).
 name: peg-i
 hole: [0.0, 0.20]

@@ -1,4 +1,4 @@
-# Peg-T: a T; the hole is in the pocket left of the stem under the bar (spec: peg_in_hole.md).
+# Peg-T: a T; the hole is in the pocket left of the stem under the bar (docs/peg_task.md, "Layouts").
 # Boxes: centre [x, y, z] (m), size [sx, sy, sz] full extents (m), yaw (rad).
 name: peg-t
 hole: [-0.04, 0.125]

@@ -1,4 +1,4 @@
-# Peg-U: a cup around the hole, opening away from the start (spec: peg_in_hole.md).
+# Peg-U: a cup around the hole, opening away from the start (docs/peg_task.md, "Layouts").
 # Boxes: centre [x, y, z] (m), size [sx, sy, sz] full extents (m), yaw (rad).
 name: peg-u
 hole: [0.0, 0.20]
