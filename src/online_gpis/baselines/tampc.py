@@ -869,7 +869,8 @@ def make_tampc(cfg: Any, binding: Any, tampc_cfg: TAMPCConfig | None = None) -> 
 
     The goal state holds ``goals[0]`` at the state entries of the first goal component (component
     ``i`` is ``x[3 i : 3 i + 3]`` in every task here: the peg's position, the rope's link ``i``) and
-    zeros elsewhere (Q ignores the rest); E comes from :func:`error_scale_of`.
+    zeros elsewhere (Q ignores the rest); E is the binding's ``error_scale`` where it has one
+    (the error as seen through the run's state estimator), else :func:`error_scale_of`.
     """
     tc = tampc_cfg or cfg.tampc
     nx = int(binding.nx)
@@ -879,7 +880,11 @@ def make_tampc(cfg: Any, binding: Any, tampc_cfg: TAMPCConfig | None = None) -> 
     if d0 + 3 > nx:
         raise ValueError(f"goal component {d0 // 3} has no state entries in a {nx}-d state")
     goal[d0 : min(d0 + 3, nx)] = goals[0, : min(3, nx - d0)]
-    e = error_scale_of(binding.dynamics, nx, tc.default_error_scale)
+    e = getattr(binding, "error_scale", None)
+    if e is None:
+        e = error_scale_of(binding.dynamics, nx, tc.default_error_scale)
+    else:
+        e = torch.as_tensor(e, dtype=torch.float64).detach().cpu().reshape(-1)
     device = getattr(cfg, "device", "cpu")
     return TAMPC(
         binding.dynamics, goal, e, nx, mppi_cfg=cfg.mppi, cfg=tc, seed=int(getattr(cfg, "seed", 0)),

@@ -118,6 +118,9 @@ class TaskBinding:
         render: ``render(env) -> Frame`` of the current scene, with camera.
         voxel_bounds: ((3,), (3,)) corners of the voxel prior's grid (default: P's bounding box).
         snapshot: ``snapshot(env) -> (H, W, 3) uint8``, one video image of the current scene.
+        error_scale: (nx,) the nominal dynamics' mean absolute one-step error per state entry as
+            the controller sees the state (through the run's estimator); ``None``: the model's
+            own (its ``mean_abs_error``). TAMPC's prediction-error test divides by it.
     """
 
     env: Any
@@ -132,6 +135,7 @@ class TaskBinding:
     render: Callable[[Any], Frame] | None = None
     voxel_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     snapshot: Callable[[Any], np.ndarray] | None = None
+    error_scale: torch.Tensor | None = None
 
     def goals(self) -> torch.Tensor:
         """The env's goal positions as (g, 3) float64 (read after ``reset``)."""

@@ -30,6 +30,35 @@ from online_gpis.tasks.rope.config import RopeConfig
 #: the methods of the rope's rows of Table I, and plain MPPI
 ROPE_METHODS = ("gpis", "gpis-no-uncertainty", "mppi", "tampc", "partial-sdf")
 
+#: per estimator, how much larger the rope MLP's free-space one-step error on the links reads
+#: through it than on the simulator's state (scripts/calibrate_tampc_tracked.py writes it)
+TRACKED_ERROR_FILE = Path(__file__).resolve().parents[2] / "dynamics" / "weights" / "rope_tracked_error.json"
+
+
+def error_scale(model: Any, estimator: str, nx: int, n_links: int, tool_error: float) -> torch.Tensor:
+    """TAMPC's E (nx,) for the rope as the controller sees it: the MLP's mean absolute one-step
+    error on the links (its training split), times the calibrated ratio of the run's estimator
+    (:data:`TRACKED_ERROR_FILE`; 1 on the true state), and the tools' IK tracking error.
+
+    Raises:
+        ConfigError: a tracked run whose estimator has no calibration.
+    """
+    import json
+
+    e = model.mean_abs_error.detach().to("cpu", torch.float64).clone()
+    e[3 * n_links :] = tool_error
+    if estimator != "true":
+        table = json.loads(TRACKED_ERROR_FILE.read_text()) if TRACKED_ERROR_FILE.is_file() else {}
+        if estimator not in table:
+            raise ConfigError(
+                f"TAMPC on the rope has no error calibration for estimator {estimator!r}; run "
+                f"scripts/calibrate_tampc_tracked.py <results> --estimator {estimator}"
+            )
+        e[: 3 * n_links] *= float(table[estimator]["link_error_ratio"])
+    if e.shape != (nx,) or not bool((e > 0).all()):
+        raise ValueError(f"rope error scale must be ({nx},) and > 0")
+    return e
+
 
 def rope_tampc_config(env: RopeConfig) -> TAMPCConfig:
     """TAMPC on the rope (paper IV.B): the stuck test and trap distances on the rope centre's R^3
@@ -131,6 +160,10 @@ def bind(cfg: Any) -> TaskBinding:
         env, model.predict, link_components, torch.tensor([rc.centre_link]), nx=env.nx, nu=env.nu,
         camera=env.camera, scene_depth=env.scene_depth, scene_cloud=env.scene_cloud, render=render,
         voxel_bounds=(tuple(rc.cloud_low), tuple(rc.cloud_high)), snapshot=snapshot,
+        error_scale=(
+            error_scale(model, cfg.estimator, env.nx, rc.n_links, cfg.tampc.default_error_scale)
+            if cfg.method == "tampc" else None
+        ),
     )
 
 
