@@ -34,7 +34,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from online_gpis.experiments.run import make_config, run_episode
+    from online_gpis.experiments.run import make_config, run_episode, run_name
 
     overrides = list(args.overrides)
     if args.layout is not None:
@@ -43,13 +43,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         overrides.append(f"max_steps={args.max_steps}")
     cfg = make_config(args.task, args.method, args.seed, overrides)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = Path(args.out) / f"{stamp}-{cfg.task}-{cfg.method}-s{cfg.seed}"
+    name = run_name(cfg)  # the layout file's stem with --layout, else the task id
+    out = Path(args.out) / f"{stamp}-{name}-{cfg.method}-s{cfg.seed}"
     # run_episode creates `out` only once the device, task (layout, env options) and controller
     # have been built: bad input leaves nothing on disk
     summary = run_episode(cfg, out, progress=not args.quiet)
     verdict = "SUCCESS" if summary["success"] else "FAILURE"
     print(
-        f"{verdict}: {cfg.task} / {cfg.method} / seed {cfg.seed} in {summary['steps']} control "
+        f"{verdict}: {name} / {cfg.method} / seed {cfg.seed} in {summary['steps']} control "
         f"steps ({summary['wall_s']:.1f} s wall, controller median "
         f"{summary['controller_median_s'] * 1e3:.1f} ms/step)"
     )

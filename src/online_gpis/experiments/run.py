@@ -107,6 +107,12 @@ def check_device(device: str) -> torch.device:
     return dev
 
 
+def run_name(cfg: RunConfig) -> str:
+    """What a run is named after (its folder, progress bar, ``summary["layout"]``): the stem of
+    its layout file where it has one (``--layout FILE``), else its task id."""
+    return Path(cfg.layout).stem if cfg.layout is not None else cfg.task
+
+
 def task_ids() -> tuple[str, ...]:
     """The runnable tasks (from the task registry)."""
     return runnable_tasks()
@@ -291,7 +297,7 @@ def _run_bound(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.max_steps, desc=f"{cfg.task}/{cfg.method}/s{cfg.seed}", unit="step")
+        bar = tqdm(total=cfg.max_steps, desc=f"{run_name(cfg)}/{cfg.method}/s{cfg.seed}", unit="step")
     try:
         while not success and steps < cfg.max_steps:
             t_env = time.perf_counter()
@@ -359,6 +365,8 @@ def _run_bound(
         "final_distance": float(rows[-1]["distance"]) if rows else float("nan"),
         "estimator": cfg.estimator,
     }
+    if cfg.layout is not None:  # the layout the run is named after: file stem, path as given
+        summary["layout"] = {"name": run_name(cfg), "path": str(cfg.layout)}
     gpis = getattr(ctrl, "gpis", None)
     has_gpis = gpis is not None and len(gpis) > 0
     if has_gpis:

@@ -73,6 +73,18 @@ def bind(cfg: Any) -> TaskBinding:
     return TaskBinding(env, model.predict, position_components, torch.tensor([0]), nx=5, nu=2)
 
 
+def episode_title(record: EpisodeRecord) -> str:
+    """The record's title; a run on a layout file (``cfg.layout``) is named after the file's
+    stem, its task (whose defaults it ran with) in brackets: ``my_room (peg-t) / gpis / ...``."""
+    cfg = record.cfg
+    layout = getattr(cfg, "layout", None)
+    if layout is None:
+        return record.title
+    stem, head = Path(layout).stem, f"{cfg.task} / "
+    rest = record.title[len(head):] if record.title.startswith(head) else record.title
+    return f"{stem} ({cfg.task}) / {rest}"
+
+
 def plot_episode(path: Path, record: EpisodeRecord) -> list[Path]:
     """The paper's Fig. 2: walls, trajectory, learned surface, obstacle points with gradients."""
     from online_gpis.viz.planar import plot_planar_episode
@@ -81,7 +93,7 @@ def plot_episode(path: Path, record: EpisodeRecord) -> list[Path]:
     gpis = record.gpis
     return [
         plot_planar_episode(
-            path, record.states, walls, goal=record.goals[0], gpis=gpis, title=record.title,
+            path, record.states, walls, goal=record.goals[0], gpis=gpis, title=episode_title(record),
             use_uncertainty=record.cfg.cost.use_uncertainty,
         )
     ]
