@@ -256,7 +256,8 @@ def test_damaged_trials_are_named_and_redone(tmp_path, capsys):
     again = json.loads(summary.read_text())
     assert again["status"] == "ok" and set(again["files"]) == set(good["files"])
     assert main(["table", str(out)]) == 0
-    assert "| point | gpis | 2 | 0 |" in capsys.readouterr().out
+    # the sweep's --set overrides label the row (figure=false only changes the recording)
+    assert "| point | gpis [max_steps=3, mppi.samples=32] | 2 | 0 |" in capsys.readouterr().out
     assert not list(out.glob("*/*/.tmp-*"))
 
 

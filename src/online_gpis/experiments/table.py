@@ -386,15 +386,23 @@ def _default_estimator(task: str) -> str | None:
     return _DEFAULT_ESTIMATOR[task]
 
 
+#: run options that change how a run is recorded or where it runs, not what happens in it
+_NEUTRAL_KEYS = frozenset({"figure", "video", "device", "threads", "gpis.chunk_threads"})
+
+
 def row_variant(row: dict[str, Any]) -> str:
     """What sets a trial apart from its task's and method's defaults, as a row label ("" for
     none): the state estimator where it is not the task's default (``state=true`` is a rope
-    run on the simulator's state), then the sweep's other ``--set`` overrides, sorted."""
+    run on the simulator's state), then the sweep's other ``--set`` overrides, sorted (those
+    that only change the recording or the hardware, :data:`_NEUTRAL_KEYS`, left out)."""
     parts = []
     est = row.get("estimator")
     if est and est != _default_estimator(str(row.get("task"))):
         parts.append(f"state={est}")
-    parts += sorted(o for o in _overrides(row) if not o.startswith("estimator="))
+    for o in sorted(_overrides(row)):
+        key = o.split("=", 1)[0].strip()
+        if key != "estimator" and key not in _NEUTRAL_KEYS:
+            parts.append(o)
     return ", ".join(parts)
 
 
