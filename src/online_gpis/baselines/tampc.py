@@ -41,7 +41,7 @@ from pytorch_mppi import MPPI
 from online_gpis.baselines.bandit import KalmanBandit, convex_arms
 from online_gpis.config import check
 from online_gpis.control.base import Controller
-from online_gpis.control.mppi import MPPIConfig
+from online_gpis.control.mppi import MPPIConfig, autocast_dynamics
 from online_gpis.gpis.kernels import aug_query, aug_train
 
 Mode = Literal["nominal", "local", "recovery"]
@@ -532,7 +532,7 @@ class TAMPC(Controller):
         mc = self.mppi_cfg
         kw = dict(device=self.device, dtype=self.dtype)
         return MPPI(
-            dynamics,
+            autocast_dynamics(dynamics, mc.rollout_autocast, self.device),
             lambda s, u: torch.zeros(s.shape[0], **kw),
             self.nx,
             torch.diag(torch.tensor(mc.noise_sigma, **kw)),

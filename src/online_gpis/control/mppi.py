@@ -28,6 +28,11 @@ class MPPIConfig:
     u_min: tuple[float, ...] = (-1.0, -1.0)
     u_max: tuple[float, ...] = (1.0, 1.0)
     dtype: str = "float32"
+    #: "none", or "bfloat16": the nominal dynamics of the rollouts run under torch.autocast
+    #: (matrix products in bfloat16, on AMX / tensor cores where the hardware has them; the
+    #: states stay in ``dtype``). Only the predicted rollouts change, by the model's rounding:
+    #: a speed option for large K x T (the rope's partial-SDF baseline, docs/gpis.md).
+    rollout_autocast: str = "none"
 
     def __post_init__(self) -> None:
         check(self.samples >= 2, f"samples must be >= 2, got {self.samples}")
@@ -40,6 +45,10 @@ class MPPIConfig:
         )
         check(all(a < b for a, b in zip(self.u_min, self.u_max, strict=True)), "u_min < u_max")
         check(self.dtype in ("float32", "float64"), f"dtype must be float32|float64: {self.dtype}")
+        check(
+            self.rollout_autocast in ("none", "bfloat16"),
+            f"rollout_autocast must be 'none' or 'bfloat16', got {self.rollout_autocast!r}",
+        )
 
     @property
     def nu(self) -> int:
@@ -48,6 +57,25 @@ class MPPIConfig:
     @property
     def torch_dtype(self) -> torch.dtype:
         return getattr(torch, self.dtype)
+
+
+def autocast_dynamics(
+    dynamics: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    mode: str,
+    device: torch.device | str = "cpu",
+) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """``dynamics`` itself (``mode="none"``) or run under ``torch.autocast(dtype=bfloat16)``,
+    its output cast back to the input state's dtype."""
+    if mode == "none":
+        return dynamics
+    kind = torch.device(device).type
+
+    def f(x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(device_type=kind, dtype=torch.bfloat16):
+            out = dynamics(x, u)
+        return out.to(x.dtype)
+
+    return f
 
 
 def make_mppi(
@@ -66,7 +94,7 @@ def make_mppi(
     dt = cfg.torch_dtype
     kw = dict(device=device, dtype=dt)
     return MPPI(
-        dynamics,
+        autocast_dynamics(dynamics, cfg.rollout_autocast, device),
         lambda s, u: torch.zeros(s.shape[0], **kw),
         nx,
         torch.diag(torch.tensor(cfg.noise_sigma, **kw)),

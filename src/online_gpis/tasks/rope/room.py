@@ -113,11 +113,14 @@ def default_config(task: str, method: str) -> TaskDefaults:
     lim = env.step_limit_m
     # the partial-SDF baseline plans with K 3000, T 150 (paper IV.B); the others with Table II's
     samples, horizon = (3000, 150) if method == "partial-sdf" else (300, 25)
+    # its 313 GFLOP of MLP rollouts per plan in bfloat16 (AMX): 2.5x faster rollouts on one
+    # thread, links 1 mm from the float32 ones after 25 steps (benchmarks/bench_partial_sdf.py)
+    autocast = "bfloat16" if method == "partial-sdf" else "none"
     return TaskDefaults(
         gpis=rope_gpis_config(),
         mppi=MPPIConfig(
             samples=samples, horizon=horizon, lambda_=0.1, noise_sigma=(0.001,) * 6,
-            u_min=(-lim,) * 6, u_max=(lim,) * 6,
+            u_min=(-lim,) * 6, u_max=(lim,) * 6, rollout_autocast=autocast,
         ),
         # J_e's variance "local": an upper bound of the exact one (docs/gpis.md)
         cost=CostConfig(alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5, exploration_var="local"),
