@@ -12,7 +12,8 @@ A layout file looks like::
         yaw: 0.0                     # rotation about z, rad
 
 The shipped layouts (``peg-u``, ``peg-i``, ``peg-t``, ``empty``) live in ``layouts/`` beside this
-module; :func:`load_layout` takes one of those names or a path to a user's file.
+module; :func:`load_layout` takes one of those names, a path to a user's file, or the name of a
+generated board (``peg-random-<seed>``, :mod:`online_gpis.tasks.peg.random_layout`).
 """
 
 from __future__ import annotations
@@ -166,6 +167,25 @@ class Layout:
             ],
         }
 
+    def to_yaml(self, comment: str = "") -> str:
+        """The layout as the text of a layout file (the shipped files' format).
+
+        Args:
+            comment: optional text written first as ``#`` comment lines.
+        """
+        head = "".join(f"# {line}".rstrip() + "\n" for line in comment.splitlines())
+        return head + yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
+
+    def save(self, path: str | Path, comment: str = "") -> Path:
+        """Write the layout to ``path`` (YAML; JSON when the suffix is ``.json``), loadable by
+        :func:`load_layout`; returns the path."""
+        path = Path(path)
+        if path.suffix == ".json":
+            path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        else:
+            path.write_text(self.to_yaml(comment))
+        return path
+
 
 def known_layouts() -> list[str]:
     """Names of the layouts shipped with the package."""
@@ -208,11 +228,23 @@ def layout_from_dict(data: Any, source: str = "layout") -> Layout:
     return Layout(name=layout.name, hole=layout.hole, start=layout.start, boxes=tuple(boxes))
 
 
+def _generated_layout(text: str) -> Layout | None:
+    """The generated board named ``text`` (``peg-random-<seed>``), else ``None``."""
+    from online_gpis.tasks.peg.random_layout import random_layout, seed_from_name
+
+    seed = seed_from_name(text)
+    return None if seed is None else random_layout(seed)
+
+
 def load_layout(name_or_path: str | Path | Layout, *, validate: bool = True) -> Layout:
     """Load a shipped layout by name (``"peg-t"``) or a user's YAML/JSON file by path.
 
+    A name ``peg-random-<seed>`` that is neither a shipped name nor a file is the generated board
+    of that seed (:mod:`online_gpis.tasks.peg.random_layout`).
+
     Args:
-        name_or_path: a shipped layout name, a file path, or an existing :class:`Layout`.
+        name_or_path: a shipped layout name, a file path, a generated board's name, or an
+            existing :class:`Layout`.
         validate: run :meth:`Layout.validate` with the default board and peg sizes.
 
     Returns:
@@ -227,9 +259,15 @@ def load_layout(name_or_path: str | Path | Layout, *, validate: bool = True) -> 
         text = str(name_or_path)
         path = LAYOUT_DIR / f"{text}.yaml" if text in known_layouts() else Path(text)
         if not path.is_file():
-            raise ConfigError(
-                f"unknown layout {text!r}: not a file and not one of {known_layouts()}"
-            )
+            layout = _generated_layout(text)
+            if layout is None:
+                raise ConfigError(
+                    f"unknown layout {text!r}: not a file and not one of {known_layouts()} "
+                    "(or a generated board, peg-random-<seed>)"
+                )
+            if validate:
+                layout.validate()
+            return layout
         try:
             with path.open() as f:
                 data = json.load(f) if path.suffix == ".json" else yaml.safe_load(f)
