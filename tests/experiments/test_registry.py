@@ -14,7 +14,7 @@ from online_gpis.tracking import ESTIMATORS, TrueState, make_estimator
 
 
 def test_one_list_of_tasks_and_methods():
-    assert set(runnable_tasks()) == {"peg-u", "peg-i", "peg-t", "rope", "point"}
+    assert set(runnable_tasks()) == {"peg-u", "peg-i", "peg-t", "peg-random", "rope", "point"}
     assert "peg-empty" in TASKS and "peg-empty" not in runnable_tasks()
     assert set(METHODS) >= {"gpis", "gpis-no-uncertainty", "mppi", "tampc"}
     with pytest.raises(ValueError, match="known tasks"):
