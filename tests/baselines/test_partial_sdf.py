@@ -53,3 +53,19 @@ def test_lookup_is_trilinear_interpolation():
             wk = wk * (w[:, k] if o[k] else 1 - w[:, k])
         ref += wk * sdf.values[i0[:, 0] + o[0], i0[:, 1] + o[1], i0[:, 2] + o[2]]
     assert torch.allclose(sdf(q), ref, atol=1e-12)
+
+
+def test_sdf_is_scipys_trilinear_interpolation_inside_the_grid():
+    from scipy.ndimage import map_coordinates
+
+    cloud = _box_cloud((0.0, 0.0, 0.0), (0.2, 0.1, 0.3), step=0.01)
+    sdf = VoxelSDF(cloud, 0.02, bounds=((-0.1, -0.2, -0.1), (0.3, 0.3, 0.4)))
+    dims = sdf.dims.numpy()
+    g = np.random.default_rng(0).random((2000, 3)) * (dims - 1)  # voxel coordinates, inside
+    x = torch.as_tensor(sdf.origin.numpy() + g * sdf.voxel_size)
+    want = map_coordinates(sdf.values.numpy(), g.T, order=1)
+    assert np.allclose(sdf(x).numpy(), want, atol=1e-9)
+    assert np.allclose(sdf(x.float()).numpy(), want, atol=2e-6)  # float32: one rounding of 10 m
+    far = x[:5].clone()
+    far[:, 2] += 2.0  # a voxel or more off the grid: free
+    assert torch.isinf(sdf(far)).all() and torch.isinf(sdf(far.float())).all()

@@ -81,21 +81,31 @@ class VoxelSDF:
         self.origin = torch.as_tensor(lo + 0.5 * voxel_size, dtype=torch.float64)  # centre of [0,0,0]
         self.voxel_size = float(voxel_size)
         self.dims = torch.as_tensor(dims)
+        # grid_sample's (D, H, W) = (z, y, x) layout, shifted by -FAR so that its zero padding
+        # reads FAR (free) off the grid; x -> align_corners coordinates is one affine map a x + b
+        self._dhw = (self.values - self.FAR).permute(2, 1, 0).contiguous()[None, None]
+        span = (self.dims.to(torch.float64) - 1).clamp_min(1) * self.voxel_size
+        self._a = 2.0 / span
+        self._b = -self.origin * self._a - 1.0
+        self._cast: dict[tuple[torch.device, torch.dtype], tuple[torch.Tensor, ...]] = {}
+
+    #: the field's value off the grid (m): reported as +inf
+    FAR = 10.0
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """Field values (...) at x (..., 3) by trilinear interpolation (``grid_sample``, one fused
-        call); +inf outside the grid."""
+        call); +inf off the grid (within one voxel outside its faces the value blends with it)."""
         import torch.nn.functional as F
 
-        vals = self.values.to(device=x.device, dtype=x.dtype)
-        dims = self.dims.to(device=x.device, dtype=x.dtype)
-        g = (x - self.origin.to(x)) / self.voxel_size  # (..., 3) in voxel units (0 = first centre)
-        inside = ((g >= 0) & (g <= dims - 1)).all(-1)
-        norm = 2.0 * g / (dims - 1).clamp_min(1) - 1.0  # align_corners=True coordinates
-        grid = norm.reshape(1, -1, 1, 1, 3).flip(-1)  # grid_sample wants (W, H, D) = (k, j, i)
-        out = F.grid_sample(vals[None, None], grid, mode="bilinear", padding_mode="border",
-                            align_corners=True).reshape(x.shape[:-1])
-        return torch.where(inside, out, torch.full_like(out, float("inf")))
+        key = (x.device, x.dtype)
+        if key not in self._cast:
+            parts = (self._dhw, self._a, self._b)
+            self._cast[key] = tuple(t.to(device=x.device, dtype=x.dtype) for t in parts)
+        vals, a, b = self._cast[key]
+        grid = torch.addcmul(b, x, a).reshape(1, -1, 1, 1, 3)  # (x, y, z) -> (W, H, D)
+        out = F.grid_sample(vals, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+        out = out.reshape(x.shape[:-1]).add_(self.FAR)
+        return out.masked_fill_(out > 0.5 * self.FAR, float("inf"))
 
 
 class PartialSDFController(Controller):
