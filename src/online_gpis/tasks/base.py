@@ -182,6 +182,13 @@ TASKS: dict[str, TaskSpec] = {
     "peg-i": TaskSpec("peg-i", _PEG, {"layout": "peg-i"}, "peg-in-hole, one bar before the hole", _PEG_ROOM),
     "peg-t": TaskSpec("peg-t", _PEG, {"layout": "peg-t"}, "peg-in-hole, hole in a T's pocket", _PEG_ROOM),
     "peg-empty": TaskSpec("peg-empty", _PEG, {"layout": "empty"}, "empty board (freespace data)"),
+    # the peg env on a generated board per seed (tasks/peg/random_layout.py); its own room picks
+    # the board of the run's seed, this layout is board 0 (for make_task and Gymnasium)
+    "peg-random": TaskSpec(
+        "peg-random", _PEG, {"layout": "peg-random-0"},
+        "peg-in-hole on a generated board per seed: 1-4 walls block the straight line",
+        "online_gpis.tasks.peg.random_room",
+    ),
     "rope": TaskSpec(
         "rope", "online_gpis.tasks.rope.env:make_rope_env", {},
         "two-armed robot pulls a rope from under a partly occluded hook (MuJoCo)",

@@ -3,7 +3,7 @@
 A run of ``peg-random`` with seed ``s`` plays on board ``peg-random-<s>``
 (:mod:`online_gpis.tasks.peg.random_layout`), so a sweep's N seeds are N boards; ``--set
 env.layout_seed=K`` fixes board K for every seed, and ``--layout FILE`` replaces the generated
-board by a file (e.g. one written by ``online-gpis layouts --random``). Everything else is the peg
+board by a file (e.g. one written by ``scripts/make_random_layouts.py``). Everything else is the peg
 room's (:mod:`online_gpis.tasks.peg.room`): Peg-I's column of Table II (horizon 20: the generated
 bars are as long as Peg-I's), the free-space MLP, the Fig. 2 plot.
 
