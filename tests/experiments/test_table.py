@@ -231,3 +231,18 @@ def test_table_cli_takes_several_sources(tmp_path: Path, capsys: pytest.CaptureF
     md = (tmp_path / "all" / "table1.md").read_text()
     assert "| peg-u | gpis | 1 |" in md and "| rope | gpis | 1 |" in md
     assert len(list(csv.DictReader((tmp_path / "all" / "trials.csv").open()))) == 2
+
+
+def test_paired_seeds_script_compares_common_seeds(tmp_path: Path, capsys) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "paired_seeds", Path(__file__).parents[2] / "scripts" / "paired_seeds.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    _write_trials(tmp_path / "a", [_row("rope", "gpis", s, True, 100 + s) for s in range(3)])
+    _write_trials(tmp_path / "b", [_row("rope", "gpis", s, s != 2, 110 + 3 * s) for s in (1, 2, 3)])
+    assert mod.main([str(tmp_path / "a"), str(tmp_path / "b"), "--task", "rope", "--method", "gpis"]) == 0
+    out = capsys.readouterr().out
+    assert "2 common seeds" in out and "| 2 | success in 102 | failure in 116 |" in out
+    assert "A 2/2, B 1/2" in out and "B - A +12.0" in out  # seed 1 only: 113 - 101

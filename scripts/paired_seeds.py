@@ -1,0 +1,54 @@
+"""Two variants of one (task, method) on the same seeds, side by side: what a change costs.
+
+    python scripts/paired_seeds.py results/rope10 results/rope_tracked --task rope --method gpis
+
+Reads the finished trials of both sources (results folders or trials.csv files), keeps the seeds
+both have, and prints per seed the outcome and steps of each, then the success counts and, over
+the seeds where both succeeded, the mean step difference (B - A) with a 95 % t-interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from online_gpis.experiments.table import gather, t_interval
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("a", help="results folder or trials.csv (variant A)")
+    p.add_argument("b", help="results folder or trials.csv (variant B)")
+    p.add_argument("--task", required=True)
+    p.add_argument("--method", required=True)
+    args = p.parse_args(argv)
+
+    def pick(src: str) -> dict[int, dict]:
+        rows = [r for r in gather([src]) if r["task"] == args.task and r["method"] == args.method]
+        return {int(r["seed"]): r for r in rows if r.get("status", "ok") == "ok"}
+
+    a, b = pick(args.a), pick(args.b)
+    seeds = sorted(set(a) & set(b))
+    if not seeds:
+        raise SystemExit(f"no seed of {args.task}/{args.method} is finished in both sources")
+    print(f"{args.task} / {args.method}: A = {args.a}, B = {args.b}, {len(seeds)} common seeds\n")
+    print("| seed | A | B |\n|---:|---|---|")
+
+    def cell(r: dict) -> str:
+        return f"{'success' if r['success'] else 'failure'} in {r['steps']}"
+
+    for s in seeds:
+        print(f"| {s} | {cell(a[s])} | {cell(b[s])} |")
+    na = sum(bool(a[s]["success"]) for s in seeds)
+    nb = sum(bool(b[s]["success"]) for s in seeds)
+    both = [s for s in seeds if a[s]["success"] and b[s]["success"]]
+    diff = [float(b[s]["steps"]) - float(a[s]["steps"]) for s in both]
+    mean, half = t_interval(diff)
+    print(f"\nsuccess: A {na}/{len(seeds)}, B {nb}/{len(seeds)}; steps where both succeed "
+          f"({len(both)} seeds): A {sum(float(a[s]['steps']) for s in both) / max(len(both), 1):.1f}, "
+          f"B {sum(float(b[s]['steps']) for s in both) / max(len(both), 1):.1f}, "
+          f"B - A {mean:+.1f} ± {half:.1f} (95 % t)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
