@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import pytest
+
 
 def test_core_does_not_import_tasks_or_simulators():
     code = (
@@ -15,6 +17,7 @@ def test_core_does_not_import_tasks_or_simulators():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+@pytest.mark.slow  # six interpreter starts: 16 s measured
 def test_cli_help_for_every_command():
     for cmd in ([], ["run"], ["sweep"], ["table"], ["figures"], ["config"]):
         r = subprocess.run(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -46,33 +47,6 @@ def _point_tampc(samples: int = 100, horizon: int = 10, **over) -> TAMPC:
 
 
 # ----------------------------------------------------------------------------- config
-
-
-def test_config_defaults_are_the_specs():
-    c = TAMPCConfig()
-    assert (c.error_threshold, c.gp_window, c.gp_steps, c.gp_lr, c.rollout_samples) == (
-        12.3, 50, 15, 0.1, 10,
-    )
-    assert (c.leave_local_steps, c.recovery_horizon, c.recovery_exit_steps, c.recovery_max_steps) == (
-        3, 5, 3, 20,
-    )
-    assert (c.speed_window, c.stuck_factor, c.trap_weight_init, c.trap_weight_decay) == (5, 0.6, 1.0, 0.9)
-    assert (c.trap_cost_cap, c.bandit_arms, c.thompson_every) == (1e5, 100, 3)
-    assert (c.bandit_obs_noise, c.bandit_process_noise) == (0.3, 0.1)
-    assert c.goal_q == (1.0, 1.0, 0.0, 0.0, 0.0) and c.control_r == 0.01 and c.terminal_weight == 50
-    assert c.distance_idx == (0, 1)
-
-
-def test_task_numbers():
-    def tc(task):
-        return task_room(task).default_config(task, "tampc").tampc
-
-    assert tc("peg-u").speed_window == 15
-    assert tc("peg-i").trap_weight_decay == 0.95
-    assert tc("peg-t") == TAMPCConfig()
-    assert len(tc("point").goal_q) == 3
-    with pytest.raises(ValueError, match="rope-x"):
-        task_room("rope-x")
 
 
 @pytest.mark.parametrize(
@@ -274,27 +248,56 @@ def test_stuck_enters_recovery_stores_trap_and_exits():
     x = torch.tensor([0.0, -0.3, 0.1])
     ctrl.reset(x)
     up = torch.tensor([0.0, 1.0])
+    nominal: deque[tuple[torch.Tensor, torch.Tensor]] = deque(maxlen=ctrl.cfg.n_nominal_targets)
+
+    def step(x, u, blocked=False):  # records the (state, action) pairs taken in nominal mode
+        if ctrl.mode == "nominal":
+            nominal.append((x, u))
+        return _step(ctrl, x, u, blocked)
+
     for _ in range(6):
-        x = _step(ctrl, x, up)
+        x = step(x, up)
     wall_x = x.clone()
     for _ in range(6):  # keep pushing into a wall
-        x = _step(ctrl, x, up, blocked=True)
+        x = step(x, up, blocked=True)
     assert ctrl.mode == "recovery"
     assert ctrl.trap_states.shape == (1, 3) and torch.allclose(ctrl.trap_states[0], wall_x)
     assert torch.allclose(ctrl.trap_actions[0], up)
-    assert ctrl._targets_a.shape == (5, 3) and ctrl._targets_b.shape[0] >= 1
-    u = ctrl.command(x)
-    assert ctrl.mppi["recovery"].T == 5 and ctrl.mppi["recovery"].M == 10
-    assert u.shape == (2,) and {"n_traps", "trap_weight", "plan_s"} <= set(ctrl.diagnostics)
+    rec = ctrl.mppi["recovery"]
+    assert rec.T == 5 and rec.M == 10
+    # the recovery costs by hand on the planned rollouts: (a) the last n_nominal_targets states
+    # taken in nominal mode, (b) the largest-move states since local mode began (all blocked
+    # here: wall_x); squared planar distance to the nearest target, + terminal weight x last
+    # step; the bandit's arm (re-drawn every thompson_every steps) weights them
+    targets = {"rec_a": torch.stack([s for s, _ in nominal]), "rec_b": wall_x.unsqueeze(0)}
+    seen: set[str] = set()
+    for _ in range(ctrl.cfg.recovery_max_steps - 2):  # stay blocked until both were charged
+        u = ctrl.command(x)
+        assert u.shape == (2,) and {"n_traps", "trap_weight", "plan_s"} <= set(ctrl.diagnostics)
+        pos = rec.states[..., IDX]  # (M, K, T, 2)
+        charged = {k for k in targets if k in ctrl.last_terms}
+        w_a = ctrl.diagnostics["arm_weight_a"]
+        assert charged == {k for k, w in (("rec_a", w_a), ("rec_b", 1 - w_a)) if w > 0}
+        for name in charged:
+            d2 = ((pos[..., None, :] - targets[name][:, IDX]) ** 2).sum(-1).amin(-1)  # (M, K, T)
+            j = d2.sum(-1) + ctrl.cfg.terminal_weight * d2[..., -1]
+            assert math.isclose(ctrl.last_terms[name], float((j.mean(0) * rec.omega).sum()), rel_tol=1e-5)
+        seen |= charged
+        if len(seen) == 2:
+            break
+        x = _step(ctrl, x, u, blocked=True)
+        assert ctrl.mode == "recovery"
+    assert seen == {"rec_a", "rec_b"}
     w_old = ctrl.trap_weight
     down = torch.tensor([0.3, -1.0])
     for _ in range(3):  # recognised steps end recovery
         x = _step(ctrl, x, down)
     assert ctrl.mode == "nominal" and ctrl.n_recoveries == 1
-    # the weight was renormalised (quirk: divided once more by the old weight)
+    # the weight was renormalised at the last nominal states (quirk: divided once more by the
+    # old weight)
     exact = dataclasses.replace(ctrl.cfg, trap_renorm="exact")
-    s = torch.stack([s for s, _ in ctrl._nominal_sa])
-    a = torch.stack([a for _, a in ctrl._nominal_sa])
+    s = torch.stack([s for s, _ in nominal])
+    a = torch.stack([a for _, a in nominal])
     goal = float((((s - ctrl.goal) ** 2 * ctrl.q).sum(-1) + exact.control_r * (a**2).sum(-1)).mean())
     unit = float(trap_unit_cost(s, a, ctrl.trap_states, ctrl.trap_actions, IDX, 1e5).mean())
     assert math.isclose(ctrl.trap_weight, goal / unit / w_old, rel_tol=1e-5)

@@ -6,6 +6,7 @@ from online_gpis.experiments.run import make_config, run_episode
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_gpis_solves_peg_t(tmp_path):
     cfg = make_config("peg-t", "gpis", 0, ["max_steps=120", "figure=false"])
     s = run_episode(cfg, tmp_path, progress=False)

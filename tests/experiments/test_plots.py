@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
+from matplotlib.container import BarContainer
+from matplotlib.figure import Figure
 
 from online_gpis.experiments.plots import plot_comparison
 from online_gpis.experiments.table import make_table
@@ -39,12 +40,25 @@ def test_plot_accepts_aggregated_table(tmp_path: Path) -> None:
         plot_comparison([], tmp_path / "empty.png")
 
 
-def test_step_error_bars_never_reach_below_zero():
-    from online_gpis.experiments.plots import _steps_series
+def test_step_error_bars_never_reach_below_zero(tmp_path: Path, monkeypatch) -> None:
+    """The drawn steps error bars: the t-interval's half-width, the lower side clipped at zero
+    steps; no bar where a method has no successful trial."""
+    drawn: list[Figure] = []
+    save = Figure.savefig
 
-    entries = [{"m": 60.0, "ci": 150.0}, {"m": 200.0, "ci": 30.0}, {"m": None, "ci": None}]
-    mid, err = _steps_series(entries, "m", "ci")
-    assert err.shape == (2, 3)
-    np.testing.assert_allclose(err[:, 0], [60.0, 150.0])  # lower side clipped at 0 steps
-    np.testing.assert_allclose(err[:, 1], [30.0, 30.0])
-    assert np.isnan(mid[2]) and (err[:, 2] == 0).all()
+    def keep(fig, *args, **kwargs):
+        drawn.append(fig)
+        return save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    none = dict.fromkeys(("paper_success", "paper_success_lo", "paper_success_hi",
+                          "paper_steps_mean", "paper_steps_ci"))
+    table = [{"task": "peg-u", "method": m, "variant": "", "success_rate": 0.5, "success_lo": 0.2,
+              "success_hi": 0.8, "steps_mean": mean, "steps_ci": ci, **none}
+             for m, mean, ci in (("gpis", 60.0, 150.0), ("tampc", 200.0, 30.0), ("mppi", None, None))]
+    plot_comparison(table, tmp_path / "t.png")
+    (steps,) = [ax for ax in drawn[0].axes if ax.get_ylabel().startswith("control steps")]
+    (ours,) = [c.errorbar for c in steps.containers  # our bars, as the legend names them
+               if isinstance(c, BarContainer) and c.get_label() == "this reproduction"]
+    bars = [seg.tolist() for seg in ours.lines[2][0].get_segments()]
+    assert [[y for _, y in seg] for seg in bars] == [[0.0, 210.0], [170.0, 230.0], []]

@@ -26,12 +26,19 @@ def test_one_list_of_tasks_and_methods():
     assert "true" in ESTIMATORS
 
 
-def test_cli_lists_come_from_the_registry():
+def test_cli_lists_come_from_the_registry(capsys):
+    """``run --task`` and ``config --task`` take exactly the runnable tasks of the registry."""
     from online_gpis.cli import build_parser
 
     p = build_parser()
-    run = next(a for a in p._subparsers._group_actions[0].choices["run"]._actions if a.dest == "task")
-    assert tuple(run.choices) == runnable_tasks()
+    for command in ("run", "config"):
+        for task in runnable_tasks():
+            assert p.parse_args([command, "--task", task]).task == task
+        for task in set(TASKS) - set(runnable_tasks()):
+            with pytest.raises(SystemExit):
+                p.parse_args([command, "--task", task])
+            err = capsys.readouterr().err
+            assert "invalid choice" in err and all(t in err for t in runnable_tasks())
 
 
 def test_method_switches_come_from_the_method_registry():

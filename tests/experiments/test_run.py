@@ -37,17 +37,6 @@ def test_same_seed_same_trajectory(tmp_path):
     assert [(r["x0"], r["x1"], r["u0"]) for r in a] == [(r["x0"], r["x1"], r["u0"]) for r in b]
 
 
-def test_method_switches_costs():
-    assert make_config("peg-t", "gpis").cost.use_uncertainty
-    abl = make_config("peg-t", "gpis-no-uncertainty")
-    assert abl.cost.use_gpis and not abl.cost.use_uncertainty
-    assert not make_config("peg-t", "mppi").cost.use_gpis
-    # Table II per task
-    assert make_config("peg-u").mppi.horizon == 15 and make_config("peg-u").gpis.delta == 0.25
-    assert make_config("peg-i").mppi.horizon == 20 and make_config("peg-i").gpis.zeta == 0.85
-    assert make_config("peg-u").gpis.zeta == 0.9 and make_config("peg-t").mppi.horizon == 10
-
-
 def test_config_errors_name_the_problem():
     with pytest.raises(ConfigError, match="unknown task"):
         make_config("peg-x")

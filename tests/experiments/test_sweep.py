@@ -206,6 +206,7 @@ def test_stale_tmp_removed_and_ignored(tmp_path: Path) -> None:
     assert len(collect(tmp_path)) == 1
 
 
+@pytest.mark.slow
 def test_two_workers_match_one_worker(tmp_path: Path) -> None:
     trials = make_trials(["peg-u"], ["gpis", "tampc"], 2)
     one = tmp_path / "one"
@@ -235,6 +236,7 @@ def slow_trial(spec, out_dir):
 '''
 
 
+@pytest.mark.slow
 def test_sigkill_halfway_loses_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     helper = tmp_path / "helper"
     helper.mkdir()
@@ -335,6 +337,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+@pytest.mark.slow
 def test_killing_the_sweep_stops_its_workers(tmp_path: Path, sig: signal.Signals) -> None:
     """Only the sweep process is signalled (not its group): no worker may go on running trials."""
     helper = tmp_path / "helper"

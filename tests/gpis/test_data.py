@@ -81,9 +81,9 @@ def test_batch_checked_whole_before_anything_is_stored(points, labels, match):
     with pytest.raises(ValueError, match="^update: "):
         d.add(pts, lab, what="update")
     assert all(torch.equal(state[k], v) for k, v in d.state_dict().items())
-    assert d._counter == 3
     d.add(torch.tensor([[POINT_LIMIT_M, -POINT_LIMIT_M, 0.0]]), torch.tensor([LABEL_LIMIT]))  # edges
     assert len(d) == 4
+    assert d.stamps.tolist() == [0, 1, 2, 3]  # the refused batches used up no insertion stamps
 
 
 def test_snapshot_restore():
@@ -93,7 +93,9 @@ def test_snapshot_restore():
     d.add(torch.rand(3, 3), torch.tensor([0.0, 1.0, -1.0]))
     d.restore(snap)
     assert all(torch.equal(before[k], v) for k, v in d.state_dict().items())
-    assert d.n_removed == 0 and d._counter == 2
+    assert d.n_removed == 0
+    d.add(torch.rand(1, 3), torch.tensor([0.5]))
+    assert d.stamps.tolist() == [0, 1, 2]  # ages count on from the snapshot
 
 
 def test_gpis_update_refuses_extreme_points_and_stays_usable():

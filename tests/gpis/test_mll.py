@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from online_gpis.gpis.mll import GaussianNLL, exact_mll_loss
-from online_gpis.gpis.model import GPIS, GPISConfig, _HyperGP
+from online_gpis.gpis.model import GPIS, GPISConfig
 
 
 def _data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -17,6 +17,24 @@ def _data(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     return x, y
 
 
+class _ZeroMeanGP(gpytorch.models.ExactGP):
+    """The model exact_mll_loss is documented for: zero mean, a scaled Matern kernel and a
+    Gaussian likelihood, its hyperparameters bounded as the GPIS's refit bounds them."""
+
+    def __init__(self, x: torch.Tensor, y: torch.Tensor, nu: float) -> None:
+        bounds = gpytorch.constraints.Interval
+        super().__init__(x, y, gpytorch.likelihoods.GaussianLikelihood(noise_constraint=bounds(1e-6, 0.1)))
+        self.mean_module = gpytorch.means.ZeroMean()
+        base = gpytorch.kernels.MaternKernel(nu=nu, lengthscale_constraint=bounds(5e-3, 1.0))
+        self.covar_module = gpytorch.kernels.ScaleKernel(base, outputscale_constraint=bounds(0.01, 10.0))
+        self.covar_module.base_kernel.lengthscale = 0.07
+        self.covar_module.outputscale = 0.8
+        self.likelihood.noise = 2e-3
+
+    def forward(self, x: torch.Tensor) -> gpytorch.distributions.MultivariateNormal:
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+
 def _grads(loss: torch.Tensor, model: torch.nn.Module) -> list[torch.Tensor]:
     return list(torch.autograd.grad(loss, [p for p in model.parameters()]))
 
@@ -24,8 +42,7 @@ def _grads(loss: torch.Tensor, model: torch.nn.Module) -> list[torch.Tensor]:
 @pytest.mark.parametrize("nu", [0.5, 1.5, 2.5])
 def test_loss_and_gradient_equal_gpytorch(nu: float) -> None:
     x, y = _data(60)
-    cfg = GPISConfig(nu=nu, lengthscale_init=0.07, outputscale_init=0.8, noise_init=2e-3)
-    model = _HyperGP(x, y, cfg).double()
+    model = _ZeroMeanGP(x, y, nu).double()
     model.train()
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
     with gpytorch.settings.max_cholesky_size(1 << 30):

@@ -359,12 +359,17 @@ def test_kept_workspace_survives_inference_mode_and_grad_queries():
     the workspace kept between queries; outputs carry no graph (grad=True gives the gradient)."""
     gen = torch.Generator().manual_seed(3)
     x = torch.rand(120, 3, generator=gen, dtype=torch.float64)
-    g = GPIS(GPISConfig(fit_steps=0))
-    g.add(x, (x.norm(dim=-1) - 0.8).sign())
-    g.set_hyperparameters(0.15, 0.7, 1e-4)
     q = torch.rand(300, 3, generator=gen, dtype=torch.float64)
-    ref = {var: g.posterior(q, var=var) for var in ("screen", "fast")}
-    g._work = None
+
+    def model() -> GPIS:
+        g = GPIS(GPISConfig(fit_steps=0))
+        g.add(x, (x.norm(dim=-1) - 0.8).sign())
+        g.set_hyperparameters(0.15, 0.7, 1e-4)
+        return g
+
+    twin = model()
+    ref = {var: twin.posterior(q, var=var) for var in ("screen", "fast")}
+    g = model()  # its very first query runs under inference mode
     with torch.inference_mode():
         g.posterior(q, var="screen")
     for var in ("screen", "fast"):
@@ -376,28 +381,42 @@ def test_kept_workspace_survives_inference_mode_and_grad_queries():
 
 
 def test_update_rolls_back_when_the_refit_fails(monkeypatch):
-    g = GPIS(GPISConfig())
+    """A failed update leaves the model as it was: its data, its posterior and its refit state
+    (hyperparameters and Adam's moments), so that the next update gives bit for bit what a twin
+    that never saw the failed one gives."""
     gen = torch.Generator().manual_seed(0)
-    g.seed_goals(torch.tensor([[0.0, 0.2, 0.1]]))
-    for _ in range(3):
-        g.update(torch.rand(5, 3, generator=gen, dtype=torch.float64) * 0.3,
-                 torch.rand(5, generator=gen, dtype=torch.float64) * 2 - 1)
+    batches = [(torch.rand(5, 3, generator=gen, dtype=torch.float64) * 0.3,
+                torch.rand(5, generator=gen, dtype=torch.float64) * 2 - 1) for _ in range(4)]
     q = torch.rand(20, 3, generator=gen, dtype=torch.float64) * 0.3
+    bad = (torch.rand(4, 3, generator=gen, dtype=torch.float64) * 0.3, torch.zeros(4, dtype=torch.float64))
+
+    def model() -> GPIS:
+        g = GPIS(GPISConfig())
+        g.seed_goals(torch.tensor([[0.0, 0.2, 0.1]]))
+        for pts, lab in batches[:3]:
+            g.update(pts, lab)
+        return g
+
+    g, twin = model(), model()
     before = g.posterior(q, var="all")
     state = {k: v.clone() for k, v in g.data.state_dict().items()}
-    params = [p.detach().clone() for p in g._hyper.parameters()]
 
     def boom(self):
         raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
 
     monkeypatch.setattr(GPIS, "factorize", boom)
     with pytest.raises(RuntimeError, match="positive definite"):
-        g.update(torch.rand(4, 3, generator=gen, dtype=torch.float64) * 0.3, torch.zeros(4))
+        g.update(*bad)
     monkeypatch.undo()
     assert all(torch.equal(state[k], v) for k, v in g.data.state_dict().items())
-    assert all(torch.equal(a, b.detach()) for a, b in zip(params, g._hyper.parameters(), strict=True))
     after = g.posterior(q, var="all")
     assert torch.equal(before.mean, after.mean) and torch.equal(before.var, after.var)
+    for m in (g, twin):
+        m.update(*batches[3])
+    hyper = ("lengthscale", "outputscale", "noise", "last_loss")
+    assert [getattr(g, k) for k in hyper] == [getattr(twin, k) for k in hyper]
+    a, b = g.posterior(q, var="all"), twin.posterior(q, var="all")
+    assert torch.equal(a.mean, b.mean) and torch.equal(a.var, b.var)
 
 
 def test_d_max_must_be_an_integer():

@@ -109,8 +109,22 @@ def test_local_mode_keeps_shapes_dtypes_and_empty_model() -> None:
 
 
 def test_defaults_take_the_dense_path() -> None:
-    g = GPIS(GPISConfig())
-    assert not g._tiered("screen") and not g._tiered("fast") and g._tiered("local")
+    """With the default options a screened query is the dense float64 one: the mean in float64
+    (no error bound), the variance solved exactly at every candidate mu <= max(-Z, 0) sigma_max
+    and nowhere else; screen="bounds" (an opt-in speed path) leaves some candidates unsolved."""
+    x, y, prior, q = _problem(seed=5, n=200, m=2000)
+    g = GPIS(GPISConfig(prior="voxel", fit_steps=0), prior=prior)
+    g.add(x, y)
+    g.set_hyperparameters(0.05, 0.6, 5e-4)
+    exact, got = g.posterior(q, var="all"), g.posterior(q, var="screen")
+    assert got.mean_err is None and torch.equal(got.mean, exact.mean)
+    cand = exact.mean <= max(-g.z, 0.0) * math.sqrt(g.outputscale)
+    assert cand.any() and not cand.all()
+    assert torch.equal(got.var_exact, cand)
+    torch.testing.assert_close(got.var[cand], exact.var[cand], rtol=1e-9, atol=1e-12)
+    assert (got.var[~cand] == g.outputscale).all()  # the prior variance elsewhere
+    _, bounds = _pair(1.5, GPISConfig().zeta, x, y, prior, screen="bounds", local_points=24)
+    assert bounds.posterior(q, var="screen").var_exact.sum() < cand.sum()
     with pytest.raises(Exception, match="mean_precision"):
         GPISConfig(mean_precision="float16")  # type: ignore[arg-type]
     with pytest.raises(Exception, match="screen"):
@@ -123,6 +137,7 @@ def test_fit_subset_gradient_error_and_determinism() -> None:
     x, y, prior, _ = _problem(seed=4, n=1200)
     cfg = GPISConfig(nu=0.5, prior="voxel", lengthscale_init=0.05, outputscale_init=0.6, noise_init=5e-4)
     res = y - prior(x)
+    # private _HyperGP: the refit's own model, the only handle on its loss gradient (no public API)
     model = _HyperGP(x, res, cfg).double()
     model.train()
     params = list(model.parameters())
