@@ -2,6 +2,7 @@
 
     MUJOCO_GL=egl python benchmarks/bench_tracking.py --seeds 3
     MUJOCO_GL=egl python benchmarks/bench_tracking.py --seeds 1 --set tracker.constraint_solver=projection
+    python benchmarks/bench_tracking.py --from results/rope_tracked     # closed-loop episodes
 
 For each seed and each scripted motion (the escape under the hook and the straight lift of
 ``online_gpis.tasks.rope.checks``), the estimator starts from the true state and then sees only
@@ -130,13 +131,53 @@ def summarise(name: str, runs: list[dict[str, np.ndarray]]) -> None:
           f"whole update: median {np.median(tu):.1f}  p90 {np.percentile(tu, 90):.1f}")
 
 
+def from_runs(folder: str) -> int:
+    """Tracking error over the closed-loop episodes under ``folder``: every run folder whose
+    steps.csv has both the true state (x*) and the estimate (xe*) and whose estimator is not the
+    true state. Per link and step, the distance of the estimated link centre from the simulator's
+    (cm), and the tracker's time per frame (ms) and events. (Visibility is not in steps.csv, so
+    this view has no visible / occluded split; the scripted episodes above have it.)"""
+    import csv
+    import json
+    from pathlib import Path
+
+    errs, times, events, runs = [], [], {}, 0
+    for p in sorted(Path(folder).rglob("steps.csv")):
+        conf = json.loads((p.parent / "config.json").read_text())["config"]
+        if conf.get("estimator", "true") == "true" or conf.get("task") != "rope":
+            continue
+        rows = list(csv.DictReader(p.open()))
+        if not rows or "xe0" not in rows[0]:
+            continue
+        n = 3 * int(conf["env"].get("n_links", 25))
+        x = np.array([[float(r[f"x{i}"]) for i in range(n)] for r in rows]).reshape(len(rows), -1, 3)
+        xe = np.array([[float(r[f"xe{i}"]) for i in range(n)] for r in rows]).reshape(len(rows), -1, 3)
+        errs.append(np.linalg.norm(x - xe, axis=-1).ravel() * 100)
+        times += [float(r["est_time_s"]) * 1e3 for r in rows if r.get("est_time_s")]
+        for r in rows:
+            events[r.get("est_event", "")] = events.get(r.get("est_event", ""), 0) + 1
+        runs += 1
+    if not runs:
+        raise SystemExit(f"no tracked rope runs (steps.csv with x* and xe*) under {folder}")
+    e = np.concatenate(errs)
+    print(f"{runs} tracked episodes under {folder}, {e.size} link-steps")
+    print(f"  link error cm: mean {e.mean():.2f}  p90 {np.percentile(e, 90):.2f}  max {e.max():.2f}")
+    print(f"  tracker time per frame ms: median {np.median(times):.1f}  p90 {np.percentile(times, 90):.1f}")
+    print(f"  events: {dict(sorted(events.items()))}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--from", dest="source", default=None,
+                    help="instead of scripted episodes: the tracked closed-loop runs under this folder")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--motions", nargs="+", default=list(MOTIONS), choices=list(MOTIONS))
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="RopeTrackingConfig overrides, e.g. tracker.kernel_scale_m=0.5")
     args = ap.parse_args(argv)
+    if args.source is not None:
+        return from_runs(args.source)
     cfg = apply_overrides(RopeTrackingConfig(), list(args.set)) if args.set else RopeTrackingConfig()
     print("overrides:", args.set or "none")
     env = RopeEnv()
