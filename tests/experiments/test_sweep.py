@@ -382,7 +382,7 @@ def test_killing_the_sweep_stops_its_workers(tmp_path: Path, sig: signal.Signals
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(300)  # ~10 s alone; Ray starts slowly on a loaded 2-core machine
 def test_ray_executor_same_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'online-gpis[ray]')")
     # Ray workers import this test module by name, so put its folder on their path.
