@@ -24,3 +24,18 @@ def test_cli_help_for_every_command():
             [sys.executable, "-m", "online_gpis.cli", *cmd, "--help"], capture_output=True, text=True
         )
         assert r.returncode == 0 and "usage" in r.stdout, r.stderr
+
+
+def test_resolving_a_config_imports_no_simulator():
+    code = (
+        "import sys\n"
+        "from online_gpis.experiments.run import make_config\n"
+        "for t in ('peg-u', 'peg-random', 'rope', 'point'):\n"
+        "    make_config(t, 'gpis', 0)\n"
+        "bad = [m for m in ('pybullet', 'mujoco') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+        "from online_gpis.tasks.peg import PegEnv, NX\n"  # the env itself still loads on use
+        "assert 'pybullet' in sys.modules and NX == 5, NX\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
