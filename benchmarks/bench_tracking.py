@@ -141,6 +141,8 @@ def from_runs(folder: str) -> int:
     import json
     from pathlib import Path
 
+    from online_gpis.experiments.run import step_states
+
     errs, times, events, runs = [], [], {}, 0
     for p in sorted(Path(folder).rglob("steps.csv")):
         conf = json.loads((p.parent / "config.json").read_text())["config"]
@@ -150,8 +152,8 @@ def from_runs(folder: str) -> int:
         if not rows or "xe0" not in rows[0]:
             continue
         n = 3 * int(conf["env"].get("n_links", 25))
-        x = np.array([[float(r[f"x{i}"]) for i in range(n)] for r in rows]).reshape(len(rows), -1, 3)
-        xe = np.array([[float(r[f"xe{i}"]) for i in range(n)] for r in rows]).reshape(len(rows), -1, 3)
+        x = step_states(rows, n).reshape(len(rows), -1, 3)
+        xe = step_states(rows, n, "xe").reshape(len(rows), -1, 3)
         errs.append(np.linalg.norm(x - xe, axis=-1).ravel() * 100)
         times += [float(r["est_time_s"]) * 1e3 for r in rows if r.get("est_time_s")]
         for r in rows:

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from online_gpis.dynamics.rope import N_LINKS, load_rope_dynamics
+from online_gpis.experiments.run import step_states
 from online_gpis.tasks.rope.room import TRACKED_ERROR_FILE
 
 
@@ -33,9 +34,7 @@ def transitions(steps_csv: Path, nx: int, nu: int) -> tuple[np.ndarray, ...]:
     rows = list(csv.DictReader(steps_csv.open()))
     if len(rows) < 2 or "xe0" not in rows[0]:
         return ()
-    x = np.array([[float(r[f"x{i}"]) for i in range(nx)] for r in rows])
-    xe = np.array([[float(r[f"xe{i}"]) for i in range(nx)] for r in rows])
-    u = np.array([[float(r[f"u{i}"]) for i in range(nu)] for r in rows])
+    x, xe, u = step_states(rows, nx), step_states(rows, nx, "xe"), step_states(rows, nu, "u")
     contact = np.array([float(r["in_contact"]) > 0 for r in rows])
     free = ~contact[:-1] & ~contact[1:]
     return x, xe, u, free

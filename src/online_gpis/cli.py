@@ -96,7 +96,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def _table_sources(args: argparse.Namespace) -> tuple[list[dict], Path]:
     """The trial rows of ``args.results`` (results folders and trials.csv files) and the
     folder the outputs go to (``--out``, or the one results folder)."""
-    from online_gpis.experiments.table import DamagedTrials, gather
+    from online_gpis.experiments.table import gather
 
     sources = [Path(s) for s in args.results]
     for s in sources:
@@ -108,12 +108,7 @@ def _table_sources(args: argparse.Namespace) -> tuple[list[dict], Path]:
         out = sources[0]
     else:
         raise ConfigError("several sources or a trials.csv: name the folder to write to with --out")
-    try:
-        rows = gather(sources)
-    except DamagedTrials:
-        raise
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+    rows = gather(sources)  # a duplicate or damaged trial: ValueError, one line from main()
     if not rows:
         names = ", ".join(str(s) for s in sources)
         raise ConfigError(

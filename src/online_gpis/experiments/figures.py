@@ -26,7 +26,7 @@ def replot_trial(trial_dir: str | Path, path: str | Path | None = None) -> Path:
     import json
 
     from online_gpis.config import from_dict
-    from online_gpis.experiments.run import RunConfig, bind_task
+    from online_gpis.experiments.run import RunConfig, bind_task, step_states
     from online_gpis.gpis.model import GPIS
     from online_gpis.tasks.base import EpisodeRecord, task_room
 
@@ -55,11 +55,10 @@ def replot_trial(trial_dir: str | Path, path: str | Path | None = None) -> Path:
         obs, _ = binding.env.reset(seed=cfg.seed)
         goals = binding.goals().numpy()
         nx = binding.nx
-        states = [np.asarray(obs, dtype=np.float64)[:nx]]
-        states += [np.array([float(r[f"x{i}"]) for i in range(nx)]) for r in rows]
-        est_key = "xe0" if rows and "xe0" in rows[0] else "x0"
-        pre = est_key[:-1]
-        ests = [states[0]] + [np.array([float(r[f"{pre}{i}"]) for i in range(nx)]) for r in rows]
+        x0 = np.asarray(obs, dtype=np.float64)[:nx][None]
+        states = np.concatenate([x0, step_states(rows, nx)])
+        pre = "xe" if rows and "xe0" in rows[0] else "x"
+        ests = np.concatenate([x0, step_states(rows, nx, pre)])
         gpis = None
         if (trial / "gpis.npz").is_file():
             prior = None
@@ -74,7 +73,7 @@ def replot_trial(trial_dir: str | Path, path: str | Path | None = None) -> Path:
             if len(gpis) == 0:
                 gpis = None
         record = EpisodeRecord(
-            cfg, binding, np.stack(states), np.stack(ests), goals, gpis,
+            cfg, binding, states, ests, goals, gpis,
             bool(summary.get("success")), int(summary.get("steps", len(rows))),
         )
         paths = task_room(cfg.task).plot_episode(

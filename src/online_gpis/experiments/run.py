@@ -113,6 +113,13 @@ def run_name(cfg: RunConfig) -> str:
     return Path(cfg.layout).stem if cfg.layout is not None else cfg.task
 
 
+def step_states(rows: list[dict[str, str]], nx: int, prefix: str = "x") -> np.ndarray:
+    """(T, nx) float64 states from ``steps.csv`` rows: ``prefix`` "x" the true state after each
+    step, "xe" the estimate the controller saw (rows from ``csv.DictReader``)."""
+    return np.array([[float(r[f"{prefix}{i}"]) for i in range(nx)] for r in rows],
+                    dtype=np.float64).reshape(len(rows), nx)
+
+
 def task_ids() -> tuple[str, ...]:
     """The runnable tasks (from the task registry)."""
     return runnable_tasks()
