@@ -41,6 +41,7 @@ import time
 import gpytorch
 import torch
 
+from online_gpis.gpis import fused
 from online_gpis.gpis.kernels import matern, sq_dist
 from online_gpis.gpis.model import GPIS, GPISConfig
 
@@ -218,8 +219,14 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     pre.add(x, y)
     pre.fit(steps=10)  # realistic hyperparameters before timing
     warm = dict(lengthscale_init=pre.lengthscale, outputscale_init=pre.outputscale, noise_init=pre.noise)
-    cfgs = {"before": GPISConfig(**base, **warm), "after": GPISConfig(**base, **warm, **fast)}
-    je_var = {"before": "fast", "after": "local"}
+    cfgs = {
+        "before": GPISConfig(**base, **warm),
+        "eager": GPISConfig(**base, **warm, **{**fast, "fused_kernels": False}),
+        "after": GPISConfig(**base, **warm, **fast),
+    }
+    if not fused.available():
+        print(f"  (the compiled kernel is not available: {fused.unavailable_reason()}; 'after' = 'eager')")
+    je_var = {"before": "fast", "eager": "local", "after": "local"}
     models = {}
     for name, cfg in cfgs.items():
         g = GPIS(cfg, prior=prior)
@@ -261,8 +268,10 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     for name, r in rows.items():
         print(f"  {name:24s}" + "".join(f"{r[c] * 1e3:19.0f} ms" for c in cols))
     for th in threads:
-        b, a = rows[f"before, {th} thread(s)"], rows[f"after, {th} thread(s)"]
-        print(f"  speed-up at {th} thread(s): " + ", ".join(f"{c} {b[c] / a[c]:.1f}x" for c in cols))
+        a = rows[f"after, {th} thread(s)"]
+        for ref in ("before", "eager"):
+            b = rows[f"{ref}, {th} thread(s)"]
+            print(f"  after / {ref} at {th} thread(s): " + ", ".join(f"{c} {b[c] / a[c]:.1f}x" for c in cols))
     # exactness: the same hyperparameters in both (set from the fitted ones, no refit)
     torch.set_num_threads(1)
     ref, new = (GPIS(GPISConfig(**{**base, "fit_steps": 0}), prior=prior),
@@ -271,6 +280,13 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
         g.add(x, y)
         g.set_hyperparameters(pre.lengthscale, pre.outputscale, pre.noise)
     pr, pn = ref.posterior(roll, var="screen"), new.posterior(roll, var="screen")
+    eager = GPIS(GPISConfig(**{**base, "fit_steps": 0, **fast, "fused_kernels": False}), prior=prior)
+    eager.add(x, y)
+    eager.set_hyperparameters(pre.lengthscale, pre.outputscale, pre.noise)
+    pe = eager.posterior(roll, var="screen")
+    print(f"  compiled against eager kernels: same J_c set {torch.equal(pe.upper <= 0, pn.upper <= 0)}, "
+          f"same float64 set {torch.equal(pe.mean_err == 0, pn.mean_err == 0)}, max mean difference "
+          f"{float((pe.mean - pn.mean).abs().max()):.1e}")
     same_jc = torch.equal(pr.upper <= 0, pn.upper <= 0)
     (o_r, og_r), (o_n, og_n) = ref.obstacle_set(), new.obstacle_set()
     f64 = pn.mean_err == 0 if pn.mean_err is not None else torch.ones_like(pn.mean, dtype=torch.bool)

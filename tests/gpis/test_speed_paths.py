@@ -53,8 +53,10 @@ def test_screen_decisions_equal_the_dense_float64_ones(nu: float, zeta: float) -
     # J_c: the same rollout points fire
     assert torch.equal(got.upper <= 0, exact.upper <= 0)
     assert (exact.upper <= 0).any() and not (exact.upper <= 0).all()
-    # the float32 rows are where the bound proves mu > 0; their error is within the bound
-    assert (got.mean - exact.mean).abs().le(got.mean_err + 1e-12).all()
+    # the float32 rows are where the bound proves mu > 0; their error is within the bound (the
+    # float64 rows differ from the dense path's by rounding: ~1e-12 between the matmul-form
+    # distances there and the coordinate-wise ones of the compiled kernel)
+    assert (got.mean - exact.mean).abs().le(got.mean_err + 1e-10).all()
     assert (got.mean_err > 0).any()
     # near the threshold (a candidate whose decision depends on its variance): float64
     near = (exact.mean <= 0.0) & (exact.mean + fast.z * math.sqrt(fast.outputscale) > 0)

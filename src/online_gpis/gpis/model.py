@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from online_gpis.config import check
+from online_gpis.gpis import fused
 from online_gpis.gpis.data import GPISData
 from online_gpis.gpis.kernels import (
     SUPPORTED_NU,
@@ -124,6 +125,11 @@ class GPISConfig:
     #: threads for the query's elementwise chunk loops of the speed paths (0: leave the caller's
     #: setting; 1 avoids the thread overhead of small ops when the caller uses 2)
     chunk_threads: int = 0
+    #: on CPU, the speed paths' float32 mean pass and float64 mean rechecks run in a compiled
+    #: one-pass loop (gpis/fused.py: built on first use with the system's C compiler; the same
+    #: arithmetic, so the same error bound) when it is available; False, or no compiler: torch's
+    #: eager chunks. Threads: chunk_threads, or torch's setting when 0
+    fused_kernels: bool = True
     #: refit on a random subset of this many training points (0: all points, the exact gradient);
     #: a fresh subset each fit(), from a generator seeded with fit_seed
     fit_subset: int = 0
@@ -166,6 +172,10 @@ class GPISConfig:
         check(self.local_block >= 1, f"local_block must be >= 1, got {self.local_block}")
         check(self.recheck_elems >= 1024, f"recheck_elems must be >= 1024, got {self.recheck_elems}")
         check(self.chunk_threads >= 0, f"chunk_threads must be >= 0, got {self.chunk_threads}")
+        check(
+            isinstance(self.fused_kernels, bool),
+            f"fused_kernels must be true or false, got {self.fused_kernels!r}",
+        )
         check(self.fit_subset >= 0, f"fit_subset must be >= 0, got {self.fit_subset}")
 
     @property
@@ -301,6 +311,8 @@ class _Cache:
     w32: torch.Tensor | None = None
     r32: float = 0.0
     alpha_l1: float = 0.0
+    #: float64 operands of the fused mean recheck: (3, N) scaled centred coordinates, (1, N) s2 alpha
+    x64t: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         nu = self.nu
@@ -594,6 +606,13 @@ class GPIS:
     def _threads(self) -> _Threads:
         return _Threads(self.cfg.chunk_threads)
 
+    def _fused(self, q: torch.Tensor) -> bool:
+        """Whether this query's mean sums run in the compiled loop (gpis/fused.py)."""
+        return self.cfg.fused_kernels and q.device.type == "cpu" and fused.available()
+
+    def _fused_threads(self) -> int:
+        return self.cfg.chunk_threads or torch.get_num_threads()
+
     def _posterior_tiered(self, q: torch.Tensor, var: VarMode, grad: bool, cache: _Cache) -> Posterior:
         """var="screen" (with mean_precision="float32" or screen="bounds") or "local" at (M, 3)
         float64 queries; outputs (M,) float64.
@@ -685,18 +704,22 @@ class GPIS:
         qs = (q - cache.centre) * cache.scale
         r = max(cache.r32, float(qs.abs().max())) if q.shape[0] else cache.r32
         q32 = qs.to(torch.float32)
-        out = torch.empty(q.shape[0], 2, dtype=torch.float32, device=q.device)
         xt = cache.x32
-        step = self._chunk(n)
-        for lo in range(0, q.shape[0], step):
-            qc = q32[lo : lo + step]
-            d = qc[:, 0:1] - xt[0]
-            a2 = d * d
-            for c in (1, 2):
-                torch.sub(qc[:, c : c + 1], xt[c], out=d)
-                a2.addcmul_(d, d)
-            ku, _ = matern_unit(a2, self.cfg.nu)
-            torch.mm(ku, cache.w32, out=out[lo : lo + step])
+        if self._fused(q):
+            # the same arithmetic in one pass (coordinate-wise differences, sqrt, exp, any-order sum)
+            out = fused.kernel_sums(q32, xt, cache.w32.T, self.cfg.nu, self._fused_threads())
+        else:
+            out = torch.empty(q.shape[0], 2, dtype=torch.float32, device=q.device)
+            step = self._chunk(n)
+            for lo in range(0, q.shape[0], step):
+                qc = q32[lo : lo + step]
+                d = qc[:, 0:1] - xt[0]
+                a2 = d * d
+                for c in (1, 2):
+                    torch.sub(qc[:, c : c + 1], xt[c], out=d)
+                    a2.addcmul_(d, d)
+                ku, _ = matern_unit(a2, self.cfg.nu)
+                torch.mm(ku, cache.w32, out=out[lo : lo + step])
         res = out[:, 0].to(torch.float64)
         gamma = n * _U32 / (1 - n * _U32)
         eps = out[:, 1].to(torch.float64).mul_(2.0 * 1.02 * (gamma + 10 * _U32 + 3.6 * _U32 * r))
@@ -716,6 +739,12 @@ class GPIS:
     def _mean64(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
         """The float64 posterior mean (m,) at q (m, 3), prior included."""
         mean = self.prior(q).to(torch.float64)
+        if self._fused(q):
+            if cache.x64t is None:
+                cache.x64t = ((cache.x - cache.centre) * cache.scale).T.contiguous()
+            qs = (q - cache.centre) * cache.scale
+            w = cache.alpha_s[None]
+            return mean.add_(fused.kernel_sums(qs, cache.x64t, w, self.cfg.nu, self._fused_threads())[:, 0])
         for lo, hi, ku in self._rows64(q, cache):
             mean[lo:hi] += ku @ cache.alpha_s
         return mean

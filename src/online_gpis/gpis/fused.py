@@ -1,0 +1,282 @@
+"""One-pass kernel sums on the CPU: ``out[i, c] = sum_j w[c, j] k_u(|q_i - x_j|)``.
+
+The rope's mean pass evaluates the unit Matern kernel at every (rollout point, training point)
+pair, 5.6e8 pairs per control step, and reduces each row against one or two weight vectors
+(the GP weights and their absolute values, for the float32 error bound of
+``GPIS._residual32``). torch's eager kernels do that in ~8 passes over each chunk (differences,
+squares, sqrt, exp, product), ~2.3 ns per pair on one core. A compiled loop that keeps each pair
+in registers does it in one pass. No maintained library does this well on a CPU: KeOps'
+CPU backend, measured on the rope problem, took 8.3 s against torch's 1.6 s (both under the same
+load), and ``torch.compile`` of the chunk was slower than eager (``docs/gpis.md``). So the loop is
+written here, in ~40 lines of C, compiled on first use with the system's C compiler and loaded
+with ``ctypes`` (no build step at install time, no new dependency).
+
+Arithmetic, which the error bound of ``GPIS._residual32`` assumes: coordinate-wise differences
+(not the matmul form), a correctly rounded ``sqrt`` (no ``-ffast-math``, which would let GCC use
+a reciprocal-sqrt estimate), the C library's vector ``exp`` (glibc's libmvec on x86-64, a few
+ulp; elsewhere the scalar ``exp``), and a sum in any order (``omp simd reduction``; the bound
+``N u / (1 - N u)`` of the sum of |terms| holds for every order).
+A self-test against float64 runs once after loading; if the compiler, the build or the
+self-test fails, :func:`available` is False (:func:`unavailable_reason` says why) and the callers
+keep torch's eager chunks, which give the same results to rounding.
+
+Set ``ONLINE_GPIS_FUSED=0`` to switch the compiled path off; the build lands in
+``$ONLINE_GPIS_CACHE`` (default ``~/.cache/online_gpis``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import torch
+
+_SOURCE = r"""
+#include <math.h>
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__)
+/* glibc's libmvec has vector exp/expf; declaring them SIMD-callable lets GCC vectorise the loops
+   without -ffast-math (which would also swap sqrt for a reciprocal-sqrt estimate) */
+__attribute__((simd("notinbranch"))) float expf(float);
+__attribute__((simd("notinbranch"))) double exp(double);
+#endif
+/* out[i*c + k] = sum_j w[k*n + j] * K(|q_i - x_j|), x given as xt (3, n); k < c, c in {1, 2}
+   (with c = 1 the second sum re-reads w, so no load leaves the arrays);
+   nu2 = 2 nu (1, 3 or 5) picks the unit Matern kernel of a = |q - x| (scaled coordinates). */
+#define KSUM(T, NAME, SQRT, EXP)                                                             \
+void NAME(const T *q, const T *xt, const T *w, long m, long n, int nu2, int c, T *out) {    \
+    const T *x0 = xt, *x1 = xt + n, *x2 = xt + 2 * n, *w0 = w, *w1 = c == 2 ? w + n : w;    \
+    for (long i = 0; i < m; ++i) {                                                          \
+        const T qx = q[3 * i], qy = q[3 * i + 1], qz = q[3 * i + 2];                         \
+        T s0 = 0, s1 = 0;                                                                   \
+        if (nu2 == 1) {                                                                     \
+            _Pragma("omp simd reduction(+:s0,s1)")                                          \
+            for (long j = 0; j < n; ++j) {                                                  \
+                T dx = qx - x0[j], dy = qy - x1[j], dz = qz - x2[j];                        \
+                T k = EXP(-SQRT(dx * dx + dy * dy + dz * dz));                              \
+                s0 += w0[j] * k; s1 += w1[j] * k;                                           \
+            }                                                                               \
+        } else if (nu2 == 3) {                                                              \
+            _Pragma("omp simd reduction(+:s0,s1)")                                          \
+            for (long j = 0; j < n; ++j) {                                                  \
+                T dx = qx - x0[j], dy = qy - x1[j], dz = qz - x2[j];                        \
+                T a = SQRT(dx * dx + dy * dy + dz * dz);                                    \
+                T k = (1 + a) * EXP(-a);                                                    \
+                s0 += w0[j] * k; s1 += w1[j] * k;                                           \
+            }                                                                               \
+        } else {                                                                            \
+            _Pragma("omp simd reduction(+:s0,s1)")                                          \
+            for (long j = 0; j < n; ++j) {                                                  \
+                T dx = qx - x0[j], dy = qy - x1[j], dz = qz - x2[j];                        \
+                T a2 = dx * dx + dy * dy + dz * dz, a = SQRT(a2);                           \
+                T k = (1 + a + a2 / 3) * EXP(-a);                                           \
+                s0 += w0[j] * k; s1 += w1[j] * k;                                           \
+            }                                                                               \
+        }                                                                                   \
+        out[c * i] = s0;                                                                    \
+        if (c == 2) out[c * i + 1] = s1;                                                    \
+    }                                                                                       \
+}
+KSUM(float, gpis_ksum_f32, sqrtf, expf)
+KSUM(double, gpis_ksum_f64, sqrt, exp)
+"""
+
+_lock = threading.Lock()
+_lib: ctypes.CDLL | None = None
+_reason: str | None = None
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+#: rows per task when a call is split across threads
+_MIN_ROWS = 256
+
+
+def _flags() -> list[list[str]]:
+    """Compiler flag sets to try, best first (portable fallbacks last)."""
+    common = ["-O3", "-fPIC", "-fno-math-errno", "-fno-trapping-math", "-fopenmp-simd"]
+    if platform.machine() in ("x86_64", "AMD64"):
+        return [common + ["-march=native", "-mprefer-vector-width=512"], common]
+    return [common + ["-mcpu=native"], common]
+
+
+def _cpu_key() -> str:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        flags = next((ln for ln in text.splitlines() if ln.startswith(("flags", "Features"))), "")
+    except OSError:
+        flags = ""
+    return platform.machine() + flags
+
+
+def _build(cc: str) -> Path:
+    cache = Path(os.environ.get("ONLINE_GPIS_CACHE", Path.home() / ".cache" / "online_gpis"))
+    cache.mkdir(parents=True, exist_ok=True)
+    errors = []
+    for flags in _flags():
+        key = hashlib.sha256("\0".join([_SOURCE, cc, *flags, _cpu_key()]).encode()).hexdigest()[:16]
+        so = cache / f"fused-{key}.so"
+        if so.exists():
+            return so
+        with tempfile.TemporaryDirectory(dir=cache) as tmp:
+            src, obj, out = Path(tmp, "k.c"), Path(tmp, "k.o"), Path(tmp, "k.so")
+            src.write_text(_SOURCE)
+            steps = (
+                [cc, "-c", *flags, str(src), "-o", str(obj)],
+                [cc, "-shared", str(obj), "-o", str(out), "-lm"],
+            )
+            try:
+                for cmd in steps:
+                    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=120)
+            except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
+                errors.append(f"{' '.join(flags)}: {getattr(exc, 'stderr', '') or exc}".strip())
+                continue
+            os.replace(out, so)  # atomic: concurrent sweep workers may build at once
+            return so
+    raise RuntimeError("; ".join(errors))
+
+
+def _self_test(lib: ctypes.CDLL) -> None:
+    g = torch.Generator().manual_seed(0)
+    q, x = (
+        torch.randn(37, 3, generator=g, dtype=torch.float64) * 2,
+        torch.randn(101, 3, generator=g, dtype=torch.float64) * 2,
+    )
+    w = torch.randn(2, 101, generator=g, dtype=torch.float64)
+    a = torch.cdist(q, x)
+    for nu2, k in (
+        (1, torch.exp(-a)),
+        (3, (1 + a) * torch.exp(-a)),
+        (5, (1 + a + a * a / 3) * torch.exp(-a)),
+    ):
+        ref = k @ w.T
+        for dtype, tol in ((torch.float32, 1e-4), (torch.float64, 1e-11)):
+            got = _call(lib, q.to(dtype), x.T.contiguous().to(dtype), w.to(dtype), nu2, 1)
+            err = float((got.double() - ref).abs().max() / (k @ w.abs().T).max())
+            if not err <= tol:
+                raise RuntimeError(f"self-test failed (nu {nu2 / 2}, {dtype}): relative error {err:.2e}")
+
+
+def _load() -> ctypes.CDLL | None:
+    global _lib, _reason
+    with _lock:
+        if _lib is not None or _reason is not None:
+            return _lib
+        if os.environ.get("ONLINE_GPIS_FUSED", "1") == "0":
+            _reason = "switched off by ONLINE_GPIS_FUSED=0"
+            return None
+        cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
+        if cc is None:
+            _reason = "no C compiler (gcc, cc or clang) on PATH"
+            return None
+        try:
+            lib = ctypes.CDLL(str(_build(cc)))
+            ptr = ctypes.c_void_p
+            for name in ("gpis_ksum_f32", "gpis_ksum_f64"):
+                fn = getattr(lib, name)
+                fn.argtypes = [ptr, ptr, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_int, ctypes.c_int, ptr]
+                fn.restype = None
+            _self_test(lib)
+        except (RuntimeError, OSError, AttributeError) as exc:
+            _reason = f"the compiled kernel could not be built or failed its self-test: {exc}"
+            return None
+        _lib = lib
+        return _lib
+
+
+def available() -> bool:
+    """Whether the compiled kernel is built and passed its self-test (builds it on first call)."""
+    return _load() is not None
+
+
+def unavailable_reason() -> str | None:
+    """Why :func:`available` is False (None when it is True)."""
+    _load()
+    return _reason
+
+
+def _call(
+    lib: ctypes.CDLL, q: torch.Tensor, xt: torch.Tensor, w: torch.Tensor, nu2: int, threads: int
+) -> torch.Tensor:
+    global _pool, _pool_size
+    m, n, c = q.shape[0], xt.shape[1], w.shape[0]
+    fn = lib.gpis_ksum_f32 if q.dtype == torch.float32 else lib.gpis_ksum_f64
+    out = torch.empty(m, c, dtype=q.dtype)
+    parts = max(1, min(threads, m // _MIN_ROWS))
+    if parts == 1:
+        fn(q.data_ptr(), xt.data_ptr(), w.data_ptr(), m, n, nu2, c, out.data_ptr())
+        return out
+    with _lock:
+        if _pool is None or _pool_size < parts:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool, _pool_size = ThreadPoolExecutor(max_workers=parts, thread_name_prefix="gpis-fused"), parts
+        pool = _pool
+    bounds = [round(m * i / parts) for i in range(parts + 1)]
+    isz = q.element_size()
+
+    def run(lo: int, hi: int) -> None:  # ctypes releases the GIL for the call
+        fn(
+            q.data_ptr() + 3 * lo * isz,
+            xt.data_ptr(),
+            w.data_ptr(),
+            hi - lo,
+            n,
+            nu2,
+            c,
+            out.data_ptr() + c * lo * isz,
+        )
+
+    for f in [pool.submit(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]:
+        f.result()
+    return out
+
+
+def kernel_sums(
+    q: torch.Tensor, xt: torch.Tensor, w: torch.Tensor, nu: float, threads: int = 1
+) -> torch.Tensor:
+    """``out[i, c] = sum_j w[c, j] k_u(|q_i - x_j|)`` on the CPU, in q's dtype.
+
+    Args:
+        q: (m, 3) scaled query coordinates (float32 or float64).
+        xt: (3, N) scaled training coordinates, the same dtype.
+        w: (C, N) weights, C in {1, 2}, the same dtype.
+        nu: 0.5, 1.5 or 2.5; ``k_u`` as in :func:`online_gpis.gpis.kernels.matern_unit`.
+        threads: rows are split across this many threads (blocks of at least 256 rows).
+
+    Returns:
+        (m, C). Raises RuntimeError if the compiled kernel is not :func:`available`.
+    """
+    lib = _load()
+    if lib is None:
+        raise RuntimeError(f"gpis.fused is not available: {_reason}")
+    nu2 = round(2 * nu)
+    if nu2 not in (1, 3, 5) or not math.isclose(nu2, 2 * nu):
+        raise ValueError(f"Matern nu must be 0.5, 1.5 or 2.5, got {nu}")
+    dtypes = {q.dtype, xt.dtype, w.dtype}
+    if len(dtypes) != 1 or q.dtype not in (torch.float32, torch.float64):
+        raise ValueError(
+            f"q, xt and w must share one dtype, float32 or float64; got {sorted(map(str, dtypes))}"
+        )
+    if q.device.type != "cpu" or xt.device.type != "cpu" or w.device.type != "cpu":
+        raise ValueError("gpis.fused runs on CPU tensors only")
+    if (
+        q.ndim != 2
+        or q.shape[1] != 3
+        or xt.ndim != 2
+        or xt.shape[0] != 3
+        or w.ndim != 2
+        or w.shape[1] != xt.shape[1]
+        or w.shape[0] not in (1, 2)
+    ):
+        raise ValueError(
+            "expected q (m, 3), xt (3, N), w (1 or 2, N); "
+            f"got {tuple(q.shape)}, {tuple(xt.shape)}, {tuple(w.shape)}"
+        )
+    return _call(lib, q.contiguous(), xt.contiguous(), w.contiguous(), nu2, max(1, threads))
