@@ -387,7 +387,9 @@ def _default_estimator(task: str) -> str | None:
 
 
 #: run options that change how a run is recorded or where it runs, not what happens in it
-_NEUTRAL_KEYS = frozenset({"figure", "video", "device", "threads", "gpis.chunk_threads"})
+_NEUTRAL_KEYS = frozenset(
+    {"figure", "video", "device", "threads", "gpis.chunk_threads", "gpis.fused_kernels"}
+)
 
 
 def row_variant(row: dict[str, Any]) -> str:
