@@ -247,8 +247,9 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
 
     print(f"\n== rope: N {len(x)}, K {k} x T {t} x n {n} = {k * t * n} rollout points, "
           f"labels <= 0: {int((y <= 0).sum())}, < 1: {int((y < 1).sum())}; speed options {fast}")
-    print("   (before: the dense defaults; eager: the speed options with torch's eager chunks; after: the same "
-          "with the compiled kernel, gpis/fused.py; best of --repeat, interleaved)")
+    print("   (before: the dense defaults; eager: the speed options with torch's eager chunks; "
+          "after: the same"
+          " with the compiled kernel, gpis/fused.py; best of --repeat, interleaved)")
     rows: dict[str, dict[str, float]] = {}
     for th in threads:
         torch.set_num_threads(th)
