@@ -1,5 +1,6 @@
 """The rope's partial-SDF baseline: one planning step (K 3000 x T 150 MLP rollouts + the SDF
-cost), float32 rollouts against bfloat16-autocast rollouts in the same run, with the flop floor.
+cost), float32 rollouts against bfloat16-autocast rollouts, and grid_sample's field look-up
+against the compiled one, in the same run, with the flop floor.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_partial_sdf.py --plans 3 --threads 1
     OMP_NUM_THREADS=2 python benchmarks/bench_partial_sdf.py --plans 3 --threads 2
@@ -52,10 +53,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"partial SDF, K {k} x T {t}, {args.threads} thread(s); MLP rollouts "
           f"{flops / 1e9:.0f} GFLOP per plan")
     results = {}
-    for mode in ("none", "bfloat16"):
+    variants = [("none", False), ("bfloat16", False), ("bfloat16", True)]  # (rollouts, compiled look-up)
+    for mode, compiled in variants:
         cfg = make_config("rope", "partial-sdf", args.seed,
                           ["figure=false", f"mppi.rollout_autocast={mode}", *extra])
         ctl = METHODS["partial-sdf"].make(cfg, binding)
+        ctl.sdf.compiled = compiled
         ctl.reset(x0)
         ctl.command(x0)  # warm-up
         plan, roll = [], []
@@ -64,12 +67,45 @@ def main(argv: list[str] | None = None) -> int:
             ctl.command(x0)
             plan.append(ctl.diagnostics["plan_s"])
             roll.append(ctl.diagnostics["rollout_s"])
-        results[mode] = (float(np.median(plan)), float(np.median(roll)))
-        pl, ro = results[mode]
-        print(f"  rollouts {mode:8s}: plan {pl:6.2f} s = rollouts {ro:6.2f} s "
+        results[mode, compiled] = (float(np.median(plan)), float(np.median(roll)))
+        pl, ro = results[mode, compiled]
+        look = "compiled" if compiled else "grid_sample"
+        print(f"  rollouts {mode:8s}, look-up {look:11s}: plan {pl:6.2f} s = rollouts {ro:6.2f} s "
               f"({flops / ro / 1e9:5.0f} GFLOP/s) + the rest {pl - ro:5.2f} s")
-    (p32, r32), (p16, r16) = results["none"], results["bfloat16"]
-    print(f"  bfloat16 / float32: plan {p32 / p16:.2f}x faster, rollouts {r32 / r16:.2f}x faster")
+    (p32, r32), (p16, r16), (pc, _) = (results[v] for v in variants)
+    print(f"  bfloat16 / float32: plan {p32 / p16:.2f}x faster, rollouts {r32 / r16:.2f}x faster; "
+          f"compiled look-up: plan {p16 / pc:.2f}x faster again ({p32 / pc:.2f}x in all)")
+
+    # the field look-up of one plan's K x T x n points: compiled loop against grid_sample
+    import time
+
+    from online_gpis.baselines.partial_sdf import _trilinear_lib
+
+    sdf = ctl.sdf
+    n_comp = int(ctl.components(x0[None]).shape[-2])
+    gen = torch.Generator().manual_seed(1)
+    lo, hi = sdf.origin.float(), (sdf.origin + (sdf.dims - 1) * sdf.voxel_size).float()
+    pts = lo + (hi - lo + 0.1) * torch.rand(k, t, n_comp, 3, generator=gen) - 0.05
+    timing = {}
+    for compiled in (False, True):
+        if compiled and _trilinear_lib() is None:
+            print("  compiled look-up not available")
+            break
+        sdf.compiled = compiled
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            vals = sdf(pts)
+            best = min(best, time.perf_counter() - t0)
+        timing[compiled] = (best, vals)
+    sdf.compiled = True
+    if len(timing) == 2:
+        (tg, vg), (tc, vc) = timing[False], timing[True]
+        margin = ctl.margin
+        flips = int(((vg <= margin) != (vc <= margin)).sum())
+        print(f"  SDF look-up of {pts[..., 0].numel() / 1e6:.2f} M points: grid_sample {tg:.2f} s, "
+              f"compiled {tc:.2f} s ({tg / tc:.1f}x); collision indicator (sdf <= {margin} m) "
+              f"differs at {flips} points")
 
     # the rollouts' drift: the same controls through both modes
     gen = torch.Generator().manual_seed(0)

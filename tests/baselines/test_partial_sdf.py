@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from online_gpis.baselines.partial_sdf import VoxelSDF
+from online_gpis.baselines.partial_sdf import VoxelSDF, _trilinear_lib
+
+needs_native = pytest.mark.skipif(_trilinear_lib() is None, reason="no compiled look-up (no C compiler)")
 
 
 def _box_cloud(lo, hi, step=0.005):
@@ -55,11 +57,12 @@ def test_lookup_is_trilinear_interpolation():
     assert torch.allclose(sdf(q), ref, atol=1e-12)
 
 
-def test_sdf_is_scipys_trilinear_interpolation_inside_the_grid():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_sdf_is_scipys_trilinear_interpolation_inside_the_grid(compiled: bool):
     from scipy.ndimage import map_coordinates
 
     cloud = _box_cloud((0.0, 0.0, 0.0), (0.2, 0.1, 0.3), step=0.01)
-    sdf = VoxelSDF(cloud, 0.02, bounds=((-0.1, -0.2, -0.1), (0.3, 0.3, 0.4)))
+    sdf = VoxelSDF(cloud, 0.02, bounds=((-0.1, -0.2, -0.1), (0.3, 0.3, 0.4)), compiled=compiled)
     dims = sdf.dims.numpy()
     g = np.random.default_rng(0).random((2000, 3)) * (dims - 1)  # voxel coordinates, inside
     x = torch.as_tensor(sdf.origin.numpy() + g * sdf.voxel_size)
@@ -69,3 +72,34 @@ def test_sdf_is_scipys_trilinear_interpolation_inside_the_grid():
     far = x[:5].clone()
     far[:, 2] += 2.0  # a voxel or more off the grid: free
     assert torch.isinf(sdf(far)).all() and torch.isinf(sdf(far.float())).all()
+
+
+@needs_native
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_compiled_lookup_equals_grid_sample_everywhere(dtype: torch.dtype):
+    """Inside, in the band within one voxel outside the faces (blending with "far"), off the
+    grid (+inf), and NaN in -> NaN out; any thread count."""
+    cloud = _box_cloud((0.0, 0.0, 0.0), (0.2, 0.1, 0.3), step=0.01)
+    fast = VoxelSDF(cloud, 0.02, bounds=((-0.1, -0.2, -0.1), (0.3, 0.3, 0.4)))
+    ref = VoxelSDF(cloud, 0.02, bounds=((-0.1, -0.2, -0.1), (0.3, 0.3, 0.4)), compiled=False)
+    g = torch.Generator().manual_seed(0)
+    x = (torch.rand(40_000, 3, generator=g, dtype=torch.float64) * 0.8 - 0.25).to(dtype)  # all regions
+    a, b = fast(x), ref(x)
+    exact = ref(x.double())  # float64 at the same (rounded) points
+    inf = torch.isinf(exact)
+    assert inf.any() and (~inf).any()
+    assert torch.equal(torch.isinf(a), inf) and torch.equal(torch.isinf(b), inf)
+    err_a, err_b = ((t.double() - exact)[~inf].abs().max() for t in (a, b))
+    if dtype == torch.float64:
+        assert err_a <= 1e-12 and err_b <= 1e-12
+    else:  # float32: the shift by "far" (10 m) costs ~1e-6 per corner; grid_sample's error is larger
+        assert err_a <= 2e-5 and err_a <= err_b
+    old = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert torch.equal(fast(x), a)
+    finally:
+        torch.set_num_threads(old)
+    nan = x[:3].clone()
+    nan[1, 2] = float("nan")
+    assert torch.isnan(fast(nan)[1]) and not torch.isnan(fast(nan)[[0, 2]]).any()

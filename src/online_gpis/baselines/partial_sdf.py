@@ -14,6 +14,7 @@ below ``margin_m`` (the rope's radius: link centres closer than that touch the s
 
 from __future__ import annotations
 
+import ctypes
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,11 +23,85 @@ from typing import Any
 import numpy as np
 import torch
 
+from online_gpis import native
 from online_gpis.config import check
 from online_gpis.control.base import Controller
 from online_gpis.control.costs import collision_cost, component_trajectories, goal_cost
 from online_gpis.control.mppi import MPPIConfig, make_mppi
 from online_gpis.gpis.data import check_point_cloud
+
+_TRILINEAR = r"""
+#include <math.h>
+/* Trilinear look-up of a field v (ni, nj, nk), C order, at points p (m, 3): grid index coordinates
+   g = p * a + b; corners off the grid read "far"; a result above far / 2 is +inf (off the grid).
+   The same arithmetic as grid_sample(align_corners=True) on v - far with zero padding, plus far. */
+#define TRI(T, NAME)                                                                          \
+void NAME(const T *p, long m, const T *v, long ni, long nj, long nk, const T *a, const T *b,  \
+          T far, T *out) {                                                                  \
+    for (long r = 0; r < m; ++r) {                                                          \
+        T g[3];                                                                             \
+        for (int c = 0; c < 3; ++c) g[c] = p[3 * r + c] * a[c] + b[c];                      \
+        if (isnan(g[0]) || isnan(g[1]) || isnan(g[2])) { out[r] = NAN; continue; }          \
+        if (!(g[0] > -1 && g[0] < ni && g[1] > -1 && g[1] < nj && g[2] > -1 && g[2] < nk)) {  \
+            out[r] = INFINITY; continue;                                                    \
+        }                                                                                   \
+        T f0 = floor(g[0]), f1 = floor(g[1]), f2 = floor(g[2]);                              \
+        long i0 = (long)f0, j0 = (long)f1, k0 = (long)f2;                                   \
+        T t0 = g[0] - f0, t1 = g[1] - f1, t2 = g[2] - f2, acc = 0;                          \
+        for (int di = 0; di < 2; ++di) {                                                    \
+            long i = i0 + di; if (i < 0 || i >= ni) continue;                               \
+            T wi = di ? t0 : 1 - t0;                                                        \
+            for (int dj = 0; dj < 2; ++dj) {                                                \
+                long j = j0 + dj; if (j < 0 || j >= nj) continue;                           \
+                T wij = wi * (dj ? t1 : 1 - t1);                                            \
+                const T *row = v + (i * nj + j) * nk;                                       \
+                if (k0 >= 0) acc += wij * (1 - t2) * (row[k0] - far);                       \
+                if (k0 + 1 < nk) acc += wij * t2 * (row[k0 + 1] - far);                     \
+            }                                                                               \
+        }                                                                                   \
+        T res = acc + far;                                                                  \
+        out[r] = res > far / 2 ? INFINITY : res;                                            \
+    }                                                                                       \
+}
+TRI(float, sdf_trilinear_f32)
+TRI(double, sdf_trilinear_f64)
+"""
+_P, _L = ctypes.c_void_p, ctypes.c_long
+
+
+def _trilinear_lib() -> ctypes.CDLL | None:
+    """The compiled look-up (``online_gpis.native``), or None (then grid_sample runs)."""
+    sig = {
+        f"sdf_trilinear_{t}": [_P, _L, _P, _L, _L, _L, _P, _P, ct, _P]
+        for t, ct in (("f32", ctypes.c_float), ("f64", ctypes.c_double))
+    }
+    return native.load("sdf_trilinear", _TRILINEAR, sig, _trilinear_self_test)[0]
+
+
+def _trilinear_self_test(lib: ctypes.CDLL) -> None:
+    from scipy.ndimage import map_coordinates
+
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(5, 6, 7))
+    g = rng.uniform(0, 1, (200, 3)) * (np.array(v.shape) - 1)
+    ref = map_coordinates(v, g.T, order=1, prefilter=False)
+    for dtype, ct, tol in ((np.float32, ctypes.c_float, 1e-5), (np.float64, ctypes.c_double, 1e-12)):
+        vv, pts = np.ascontiguousarray(v, dtype), np.ascontiguousarray(g, dtype)
+        a, b = np.ones(3, dtype), np.zeros(3, dtype)
+        out = np.empty(200, dtype)
+        fn = lib.sdf_trilinear_f32 if dtype == np.float32 else lib.sdf_trilinear_f64
+        fn(
+            pts.ctypes.data,
+            200,
+            vv.ctypes.data,
+            *v.shape,
+            a.ctypes.data,
+            b.ctypes.data,
+            ct(10.0),
+            out.ctypes.data,
+        )
+        if not np.abs(out - ref).max() <= tol:
+            raise RuntimeError(f"self-test failed ({dtype.__name__}): error {np.abs(out - ref).max():.2e}")
 
 
 @dataclass(frozen=True)
@@ -49,6 +124,7 @@ class VoxelSDF:
         cloud: (P, 3) points (m).
         voxel_size: edge length (m).
         bounds: (lo (3,), hi (3,)) corners of the grid; default: the cloud's box padded by 2 voxels.
+        compiled: look up with the compiled loop on the CPU when it is available (else grid_sample).
     """
 
     def __init__(
@@ -56,9 +132,11 @@ class VoxelSDF:
         cloud: np.ndarray,
         voxel_size: float,
         bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+        compiled: bool = True,
     ) -> None:
         from scipy.ndimage import distance_transform_edt
 
+        self.compiled = compiled
         c = check_point_cloud(cloud)
         if not voxel_size > 0:
             raise ValueError(f"voxel_size must be > 0, got {voxel_size}")
@@ -87,14 +165,20 @@ class VoxelSDF:
         span = (self.dims.to(torch.float64) - 1).clamp_min(1) * self.voxel_size
         self._a = 2.0 / span
         self._b = -self.origin * self._a - 1.0
-        self._cast: dict[tuple[torch.device, torch.dtype], tuple[torch.Tensor, ...]] = {}
+        self._cast: dict[tuple[Any, torch.dtype], tuple[torch.Tensor, ...]] = {}
 
     #: the field's value off the grid (m): reported as +inf
     FAR = 10.0
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """Field values (...) at x (..., 3) by trilinear interpolation (``grid_sample``, one fused
-        call); +inf off the grid (within one voxel outside its faces the value blends with it)."""
+        """Field values (...) at x (..., 3) by trilinear interpolation; +inf off the grid (within
+        one voxel outside its faces the value blends with it). On the CPU a compiled loop
+        (``online_gpis.native``; ~10x faster than ``grid_sample`` here, the same values to
+        rounding) when available and ``self.compiled``; elsewhere one fused ``grid_sample``."""
+        if self.compiled and x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64):
+            lib = _trilinear_lib()
+            if lib is not None:
+                return self._lookup_compiled(lib, x)
         import torch.nn.functional as F
 
         key = (x.device, x.dtype)
@@ -106,6 +190,37 @@ class VoxelSDF:
         out = F.grid_sample(vals, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
         out = out.reshape(x.shape[:-1]).add_(self.FAR)
         return out.masked_fill_(out > 0.5 * self.FAR, float("inf"))
+
+    def _lookup_compiled(self, lib: ctypes.CDLL, x: torch.Tensor) -> torch.Tensor:
+        key = ("native", x.dtype)
+        if key not in self._cast:
+            inv = 1.0 / self.voxel_size
+            a = torch.full((3,), inv, dtype=x.dtype)
+            self._cast[key] = (self.values.to(x.dtype).contiguous(), a, (-self.origin * inv).to(x.dtype))
+        vals, a, b = self._cast[key]
+        p = x.reshape(-1, 3).contiguous()
+        out = torch.empty(p.shape[0], dtype=x.dtype)
+        f32 = x.dtype == torch.float32
+        fn, ct = (lib.sdf_trilinear_f32, ctypes.c_float) if f32 else (lib.sdf_trilinear_f64, ctypes.c_double)
+        ni, nj, nk = vals.shape
+        isz = p.element_size()
+
+        def run(lo: int, hi: int) -> None:
+            fn(
+                p.data_ptr() + 3 * lo * isz,
+                hi - lo,
+                vals.data_ptr(),
+                ni,
+                nj,
+                nk,
+                a.data_ptr(),
+                b.data_ptr(),
+                ct(self.FAR),
+                out.data_ptr() + lo * isz,
+            )
+
+        native.run_rows(p.shape[0], torch.get_num_threads(), run, min_rows=1 << 14)
+        return out.reshape(x.shape[:-1])
 
 
 class PartialSDFController(Controller):
@@ -183,7 +298,8 @@ class PartialSDFController(Controller):
             u = self.mppi.command(x)
         terms = {k: float((v * self.mppi.omega).sum()) for k, v in self._terms.items()}
         self.diagnostics.update(
-            plan_s=time.perf_counter() - t0, rollout_s=self._rollout_s,
+            plan_s=time.perf_counter() - t0,
+            rollout_s=self._rollout_s,
             **{f"cost_{k}": v for k, v in terms.items()},
         )
         return u.detach()
@@ -200,6 +316,16 @@ def make_partial_sdf(cfg: Any, binding: Any) -> PartialSDFController:
     sdf = VoxelSDF(binding.scene_cloud, pc.voxel_size, bounds=binding.voxel_bounds)
     cc = cfg.cost
     return PartialSDFController(
-        binding.dynamics, binding.components, binding.goals(), binding.goal_idx, sdf, binding.nx,
-        cfg.mppi, c=cc.c, r_g=cc.r_g, eta=cc.eta, margin_m=pc.margin_m, device=cfg.device,
+        binding.dynamics,
+        binding.components,
+        binding.goals(),
+        binding.goal_idx,
+        sdf,
+        binding.nx,
+        cfg.mppi,
+        c=cc.c,
+        r_g=cc.r_g,
+        eta=cc.eta,
+        margin_m=pc.margin_m,
+        device=cfg.device,
     )

@@ -9,7 +9,7 @@ in registers does it in one pass. No maintained library does this well on a CPU:
 CPU backend, measured on the rope problem, took 8.3 s against torch's 1.6 s (both under the same
 load), and ``torch.compile`` of the chunk was slower than eager (``docs/gpis.md``). So the loop is
 written here, in ~40 lines of C, compiled on first use with the system's C compiler and loaded
-with ``ctypes`` (no build step at install time, no new dependency).
+with ``ctypes`` (``online_gpis.native``: no build step at install time, no new dependency).
 
 Arithmetic, which the error bound of ``GPIS._residual32`` assumes: coordinate-wise differences
 (not the matmul form), a correctly rounded ``sqrt`` (no ``-ffast-math``, which would let GCC use
@@ -20,25 +20,18 @@ A self-test against float64 runs once after loading; if the compiler, the build 
 self-test fails, :func:`available` is False (:func:`unavailable_reason` says why) and the callers
 keep torch's eager chunks, which give the same results to rounding.
 
-Set ``ONLINE_GPIS_FUSED=0`` to switch the compiled path off; the build lands in
-``$ONLINE_GPIS_CACHE`` (default ``~/.cache/online_gpis``).
+Set ``ONLINE_GPIS_FUSED=0`` (or ``ONLINE_GPIS_NATIVE=0``, every compiled kernel) to switch the
+compiled path off; the build lands in ``$ONLINE_GPIS_CACHE`` (default ``~/.cache/online_gpis``).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
-import threading
-from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import torch
+
+from online_gpis import native
 
 _SOURCE = r"""
 #include <math.h>
@@ -89,57 +82,8 @@ KSUM(float, gpis_ksum_f32, sqrtf, expf)
 KSUM(double, gpis_ksum_f64, sqrt, exp)
 """
 
-_lock = threading.Lock()
-_lib: ctypes.CDLL | None = None
-_reason: str | None = None
-_pool: ThreadPoolExecutor | None = None
-_pool_size = 0
-#: rows per task when a call is split across threads
-_MIN_ROWS = 256
-
-
-def _flags() -> list[list[str]]:
-    """Compiler flag sets to try, best first (portable fallbacks last)."""
-    common = ["-O3", "-fPIC", "-fno-math-errno", "-fno-trapping-math", "-fopenmp-simd"]
-    if platform.machine() in ("x86_64", "AMD64"):
-        return [common + ["-march=native", "-mprefer-vector-width=512"], common]
-    return [common + ["-mcpu=native"], common]
-
-
-def _cpu_key() -> str:
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-        flags = next((ln for ln in text.splitlines() if ln.startswith(("flags", "Features"))), "")
-    except OSError:
-        flags = ""
-    return platform.machine() + flags
-
-
-def _build(cc: str) -> Path:
-    cache = Path(os.environ.get("ONLINE_GPIS_CACHE", Path.home() / ".cache" / "online_gpis"))
-    cache.mkdir(parents=True, exist_ok=True)
-    errors = []
-    for flags in _flags():
-        key = hashlib.sha256("\0".join([_SOURCE, cc, *flags, _cpu_key()]).encode()).hexdigest()[:16]
-        so = cache / f"fused-{key}.so"
-        if so.exists():
-            return so
-        with tempfile.TemporaryDirectory(dir=cache) as tmp:
-            src, obj, out = Path(tmp, "k.c"), Path(tmp, "k.o"), Path(tmp, "k.so")
-            src.write_text(_SOURCE)
-            steps = (
-                [cc, "-c", *flags, str(src), "-o", str(obj)],
-                [cc, "-shared", str(obj), "-o", str(out), "-lm"],
-            )
-            try:
-                for cmd in steps:
-                    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=120)
-            except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as exc:
-                errors.append(f"{' '.join(flags)}: {getattr(exc, 'stderr', '') or exc}".strip())
-                continue
-            os.replace(out, so)  # atomic: concurrent sweep workers may build at once
-            return so
-    raise RuntimeError("; ".join(errors))
+_PTR, _LONG, _INT = ctypes.c_void_p, ctypes.c_long, ctypes.c_int
+_SIGNATURE = [_PTR, _PTR, _PTR, _LONG, _LONG, _INT, _INT, _PTR]
 
 
 def _self_test(lib: ctypes.CDLL) -> None:
@@ -163,31 +107,13 @@ def _self_test(lib: ctypes.CDLL) -> None:
                 raise RuntimeError(f"self-test failed (nu {nu2 / 2}, {dtype}): relative error {err:.2e}")
 
 
+def _state() -> tuple[ctypes.CDLL | None, str | None]:
+    sig = {"gpis_ksum_f32": _SIGNATURE, "gpis_ksum_f64": _SIGNATURE}
+    return native.load("gpis_fused", _SOURCE, sig, _self_test, switches=("ONLINE_GPIS_FUSED",))
+
+
 def _load() -> ctypes.CDLL | None:
-    global _lib, _reason
-    with _lock:
-        if _lib is not None or _reason is not None:
-            return _lib
-        if os.environ.get("ONLINE_GPIS_FUSED", "1") == "0":
-            _reason = "switched off by ONLINE_GPIS_FUSED=0"
-            return None
-        cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
-        if cc is None:
-            _reason = "no C compiler (gcc, cc or clang) on PATH"
-            return None
-        try:
-            lib = ctypes.CDLL(str(_build(cc)))
-            ptr = ctypes.c_void_p
-            for name in ("gpis_ksum_f32", "gpis_ksum_f64"):
-                fn = getattr(lib, name)
-                fn.argtypes = [ptr, ptr, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_int, ctypes.c_int, ptr]
-                fn.restype = None
-            _self_test(lib)
-        except (RuntimeError, OSError, AttributeError) as exc:
-            _reason = f"the compiled kernel could not be built or failed its self-test: {exc}"
-            return None
-        _lib = lib
-        return _lib
+    return _state()[0]
 
 
 def available() -> bool:
@@ -197,31 +123,18 @@ def available() -> bool:
 
 def unavailable_reason() -> str | None:
     """Why :func:`available` is False (None when it is True)."""
-    _load()
-    return _reason
+    return _state()[1]
 
 
 def _call(
     lib: ctypes.CDLL, q: torch.Tensor, xt: torch.Tensor, w: torch.Tensor, nu2: int, threads: int
 ) -> torch.Tensor:
-    global _pool, _pool_size
     m, n, c = q.shape[0], xt.shape[1], w.shape[0]
     fn = lib.gpis_ksum_f32 if q.dtype == torch.float32 else lib.gpis_ksum_f64
     out = torch.empty(m, c, dtype=q.dtype)
-    parts = max(1, min(threads, m // _MIN_ROWS))
-    if parts == 1:
-        fn(q.data_ptr(), xt.data_ptr(), w.data_ptr(), m, n, nu2, c, out.data_ptr())
-        return out
-    with _lock:
-        if _pool is None or _pool_size < parts:
-            if _pool is not None:
-                _pool.shutdown(wait=False)
-            _pool, _pool_size = ThreadPoolExecutor(max_workers=parts, thread_name_prefix="gpis-fused"), parts
-        pool = _pool
-    bounds = [round(m * i / parts) for i in range(parts + 1)]
     isz = q.element_size()
 
-    def run(lo: int, hi: int) -> None:  # ctypes releases the GIL for the call
+    def run(lo: int, hi: int) -> None:
         fn(
             q.data_ptr() + 3 * lo * isz,
             xt.data_ptr(),
@@ -233,8 +146,7 @@ def _call(
             out.data_ptr() + c * lo * isz,
         )
 
-    for f in [pool.submit(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]:
-        f.result()
+    native.run_rows(m, threads, run)
     return out
 
 
@@ -255,7 +167,7 @@ def kernel_sums(
     """
     lib = _load()
     if lib is None:
-        raise RuntimeError(f"gpis.fused is not available: {_reason}")
+        raise RuntimeError(f"gpis.fused is not available: {unavailable_reason()}")
     nu2 = round(2 * nu)
     if nu2 not in (1, 3, 5) or not math.isclose(nu2, 2 * nu):
         raise ValueError(f"Matern nu must be 0.5, 1.5 or 2.5, got {nu}")
