@@ -1,10 +1,14 @@
 """Each cost term on hand-made rollouts."""
 
+import functools
 import math
 
+import pytest
 import torch
 
-from online_gpis.control.costs import collision_cost, exploration_cost, goal_cost, obstacle_cost
+from online_gpis.control.costs import _eq5_lib, collision_cost, exploration_cost, goal_cost, obstacle_cost
+
+_obstacle_cost = obstacle_cost
 
 
 def _traj(points):
@@ -32,7 +36,9 @@ def test_goal_cost_bonus_needs_all_goal_components():
     assert math.isclose(float(c), 1.0)  # component 1 is 1 m away: no bonus
 
 
-def test_obstacle_cost_align_and_inverse_square():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_obstacle_cost_align_and_inverse_square(compiled: bool):
+    obstacle_cost = functools.partial(_obstacle_cost, compiled=compiled)
     o = torch.tensor([[1.0, 0, 0]], dtype=torch.float64)
     grad = torch.tensor([[-1.0, 0, 0]], dtype=torch.float64)  # GPIS grows toward -x: inside is +x
     toward = _traj([[0, 0, 0], [0.5, 0, 0]])  # moving +x, into the obstacle; d = 0.5
@@ -52,6 +58,30 @@ def test_obstacle_cost_align_and_inverse_square():
     for shape in [(0, 2, 1, 3), (3, 1, 1, 3), (3, 2, 0, 3)]:  # no rollouts / steps / components
         assert torch.equal(obstacle_cost(torch.zeros(shape, dtype=torch.float64), o, grad),
                            torch.zeros(shape[0], dtype=torch.float64))
+
+
+@pytest.mark.skipif(_eq5_lib() is None, reason="no compiled eq. 5 (no C compiler)")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_compiled_obstacle_cost_equals_the_torch_path(dtype: torch.dtype):
+    """Random rollouts around the obstacles (some steps of length 0, some points on obstacle
+    points, where the distance is clamped), any thread count."""
+    g = torch.Generator().manual_seed(0)
+    traj = (torch.randn(40, 9, 5, 3, generator=g, dtype=torch.float64) * 0.1).to(dtype)
+    traj[:, 3] = traj[:, 2]  # zero steps: no alignment
+    o = (torch.randn(70, 3, generator=g, dtype=torch.float64) * 0.1).to(dtype)
+    traj[0, 5, 1] = o[4]  # a rollout point on an obstacle point
+    og = torch.randn(70, 3, generator=g, dtype=dtype)
+    exact = obstacle_cost(traj.double(), o.double(), og.double())
+    got = obstacle_cost(traj, o, og, compiled=True)
+    assert got.dtype == dtype and got.shape == (40,)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got.double(), exact, rtol=tol, atol=0)
+    old = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert torch.equal(obstacle_cost(traj, o, og, compiled=True), got)
+    finally:
+        torch.set_num_threads(old)
 
 
 def test_collision_cost_counts_steps_and_components():

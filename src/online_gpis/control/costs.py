@@ -9,9 +9,12 @@ motion ``x_t - x_{t-1}`` exists for every ``t = 1..T``. Every function returns `
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable
 
 import torch
+
+from online_gpis import native
 
 
 def component_trajectories(
@@ -69,12 +72,84 @@ _REFINE = 1e-4
 OBSTACLE_CHUNK_PAIRS = 1 << 22
 
 
+_EQ5 = r"""
+/* Eq. 5's inner sums, one pass per (rollout point, obstacle point) pair:
+   out[r] = sum_o max(v_r . w_o, 0) / max(|x_r - o|^2, min_d2), with v_r the unit step direction,
+   w_o the unit inward normal, obstacles and normals as (3, q) rows. */
+#define EQ5(T, NAME)                                                                         \
+void NAME(const T *x, const T *v, long p, const T *o, const T *w, long q, T min_d2, T *out) { \
+    const T *o0 = o, *o1 = o + q, *o2 = o + 2 * q, *w0 = w, *w1 = w + q, *w2 = w + 2 * q;       \
+    for (long r = 0; r < p; ++r) {                                                           \
+        const T x0 = x[3 * r], x1 = x[3 * r + 1], x2 = x[3 * r + 2];                          \
+        const T v0 = v[3 * r], v1 = v[3 * r + 1], v2 = v[3 * r + 2];                          \
+        T acc = 0;                                                                           \
+        _Pragma("omp simd reduction(+:acc)")                                                 \
+        for (long j = 0; j < q; ++j) {                                                       \
+            T a = v0 * w0[j] + v1 * w1[j] + v2 * w2[j];                                       \
+            T d0 = x0 - o0[j], d1 = x1 - o1[j], d2 = x2 - o2[j];                              \
+            T dd = d0 * d0 + d1 * d1 + d2 * d2;                                               \
+            acc += (a > 0 ? a : 0) / (dd > min_d2 ? dd : min_d2);                             \
+        }                                                                                    \
+        out[r] = acc;                                                                        \
+    }                                                                                        \
+}
+EQ5(float, eq5_f32)
+EQ5(double, eq5_f64)
+"""
+_P, _L = ctypes.c_void_p, ctypes.c_long
+
+
+def _eq5_self_test(lib: ctypes.CDLL) -> None:
+    g = torch.Generator().manual_seed(0)
+    traj = torch.randn(7, 6, 2, 3, generator=g, dtype=torch.float64)
+    o, og = (torch.randn(50, 3, generator=g, dtype=torch.float64) for _ in range(2))
+    ref = obstacle_cost(traj, o, og)
+    for dtype, tol in ((torch.float32, 1e-4), (torch.float64, 1e-10)):
+        got = _obstacle_cost_compiled(lib, traj.to(dtype), o.to(dtype), og.to(dtype), 1e-3).double()
+        if not ((got - ref).abs() <= tol * ref.abs().clamp_min(1e-9)).all():
+            raise RuntimeError(f"self-test failed ({dtype}): {got.tolist()} against {ref.tolist()}")
+
+
+def _eq5_lib() -> ctypes.CDLL | None:
+    """The compiled eq. 5 loop (``online_gpis.native``), or None (then the torch path runs)."""
+    sig = {"eq5_f32": [_P, _P, _L, _P, _P, _L, ctypes.c_float, _P],
+           "eq5_f64": [_P, _P, _L, _P, _P, _L, ctypes.c_double, _P]}
+    return native.load("eq5", _EQ5, sig, _eq5_self_test)[0]
+
+
+def _obstacle_cost_compiled(
+    lib: ctypes.CDLL,
+    traj: torch.Tensor,
+    obstacles: torch.Tensor,
+    obstacle_grads: torch.Tensor,
+    min_dist: float,
+) -> torch.Tensor:
+    k = traj.shape[0]
+    step = traj[:, 1:] - traj[:, :-1]
+    v = (step / step.norm(dim=-1, keepdim=True).clamp_min(1e-12)).reshape(-1, 3).contiguous()
+    x = traj[:, 1:].reshape(-1, 3).contiguous()
+    w = (-obstacle_grads / obstacle_grads.norm(dim=-1, keepdim=True).clamp_min(1e-12)).T.contiguous()
+    o = obstacles.T.contiguous()
+    out = torch.empty(x.shape[0], dtype=traj.dtype)
+    f32 = traj.dtype == torch.float32
+    fn, ct = (lib.eq5_f32, ctypes.c_float) if f32 else (lib.eq5_f64, ctypes.c_double)
+    isz = x.element_size()
+
+    def run(lo: int, hi: int) -> None:
+        fn(x.data_ptr() + 3 * lo * isz, v.data_ptr() + 3 * lo * isz, hi - lo, o.data_ptr(), w.data_ptr(),
+           o.shape[1], ct(min_dist**2), out.data_ptr() + lo * isz)
+
+    native.run_rows(x.shape[0], torch.get_num_threads(), run, min_rows=1024)
+    return out.reshape(k, -1).sum(-1) / obstacles.shape[0]
+
+
 def obstacle_cost(
     traj: torch.Tensor,
     obstacles: torch.Tensor,
     obstacle_grads: torch.Tensor,
     min_dist: float = 1e-3,
     chunk_pairs: int = OBSTACLE_CHUNK_PAIRS,
+    compiled: bool = False,
 ) -> torch.Tensor:
     """Eq. (5): (1/|O|) sum_t sum_i sum_o align(x_{t-1}^i, x_t^i, o) / d(x_t^i, o)^2.
 
@@ -87,12 +162,20 @@ def obstacle_cost(
         chunk_pairs: samples are evaluated in chunks of about this many pairs (at least one
             sample), which bounds the memory; each sample's value is the same as in one piece
             (tests/control/test_costs.py checks bit equality).
+        compiled: on the CPU, evaluate the sums in one compiled pass per pair (``_EQ5``, built
+            by ``online_gpis.native``; coordinate-wise distances, so no refinement is needed)
+            when it is available. The same eq. 5 to rounding (relative differences ~1e-6 per
+            sample against this path's ~1e-4 bound), but not bit-identical to it.
     """
     k = traj.shape[0]
     n_obs = obstacles.shape[0]
     step = traj[:, 1:] - traj[:, :-1]  # (K, T, n, 3)
     if n_obs == 0 or step.numel() == 0:  # no obstacles, no rollouts, no steps or no components
         return traj.new_zeros(k)
+    if compiled and traj.device.type == "cpu" and traj.dtype in (torch.float32, torch.float64):
+        lib = _eq5_lib()
+        if lib is not None:
+            return _obstacle_cost_compiled(lib, traj, obstacles, obstacle_grads, min_dist)
     # squared distances by one matmul, |x|^2 + |o|^2 - 2 x.o, on coordinates centred on the
     # obstacles; its rounding is absolute, ~eps (|x|^2 + |o|^2), so the rollout points with a pair
     # closer than eps / _REFINE times that (the pairs that dominate 1 / d^2) get their rows

@@ -57,12 +57,20 @@ class CostConfig:
     #: the collision indicator can fire) or "local" (conditioned on the nearest training points:
     #: an upper bound of the exact variance, error in docs/gpis.md); see GPIS.posterior
     exploration_var: Literal["all", "fast", "local"] = "fast"
+    #: eq. 5's evaluation: "torch" (batched matmuls, the peg's default) or "compiled" (one pass per
+    #: (rollout point, obstacle point) pair on the CPU, costs.obstacle_cost(compiled=True): the
+    #: same sums to rounding, not bit-identical; tens of times faster at the rope's size)
+    obstacle_kernel: Literal["torch", "compiled"] = "torch"
 
     def __post_init__(self) -> None:
         check(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")
         check(self.c >= 0, f"c must be >= 0, got {self.c}")
         check(self.r_g > 0, f"r_g must be > 0, got {self.r_g}")
         check(self.t_e >= 1, f"t_e must be >= 1, got {self.t_e}")
+        check(
+            self.obstacle_kernel in ("torch", "compiled"),
+            f"obstacle_kernel must be 'torch' or 'compiled', got {self.obstacle_kernel!r}",
+        )
 
 
 class GPISMPPIController(Controller):
@@ -161,7 +169,9 @@ class GPISMPPIController(Controller):
             t_q = time.perf_counter()
             self._timers["gpis_query_s"] += t_q - t_start
             o, og = self._obstacles if self._obstacles is not None else self._obstacle_set()
-            j_o = obstacle_cost(traj, o.to(traj.dtype), og.to(traj.dtype))
+            j_o = obstacle_cost(
+                traj, o.to(traj.dtype), og.to(traj.dtype), compiled=cc.obstacle_kernel == "compiled"
+            )
             self._timers["obstacle_cost_s"] += time.perf_counter() - t_q
             total = total + cc.alpha * j_o + j_c
             terms.update(J_c=j_c, J_o=j_o)

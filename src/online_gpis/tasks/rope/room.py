@@ -123,7 +123,10 @@ def default_config(task: str, method: str) -> TaskDefaults:
             u_min=(-lim,) * 6, u_max=(lim,) * 6, rollout_autocast=autocast,
         ),
         # J_e's variance "local": an upper bound of the exact one (docs/gpis.md)
-        cost=CostConfig(alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5, exploration_var="local"),
+        cost=CostConfig(
+            alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5, exploration_var="local",
+            obstacle_kernel="compiled",
+        ),
         tampc=rope_tampc_config(env),
         max_steps=env.max_steps,
         env={k: v for k, v in to_dict(env).items() if k != "max_steps"},
