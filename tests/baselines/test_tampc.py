@@ -53,7 +53,8 @@ def _point_tampc(samples: int = 100, horizon: int = 10, **over) -> TAMPC:
     "field,value",
     [("error_threshold", 0.0), ("gp_window", 0), ("stuck_factor", 1.5), ("trap_weight_decay", 0.0),
      ("distance_idx", ()), ("distance_idx", (0, 0)), ("trap_renorm", "nope"), ("bandit_arms", 1),
-     ("goal_q", (-1.0,)), ("recovery_slow_factor", 1.0)],
+     ("goal_q", (-1.0,)), ("recovery_slow_factor", 1.0), ("trap_distance", "mid"),
+     ("recovery_cost_scale", "entry")],
 )
 def test_config_validation(field, value):
     with pytest.raises(ConfigError):
@@ -415,3 +416,62 @@ def test_make_tampc_puts_the_goal_at_the_goal_components_entries():
     binding.goal_idx = torch.tensor([20])
     with pytest.raises(ValueError, match="no state entries"):
         make_tampc(cfg, binding)
+
+
+# ----------------------------------------------------------------------------- options of the audit
+
+
+def test_goal_cost_terminal_control_adds_the_last_control_term():
+    g, q = torch.tensor([0.0, 0.2, 0.0]), torch.tensor([1.0, 1.0, 0.0])
+    xs, us = torch.randn(4, 6, 3, dtype=torch.float64), torch.randn(4, 6, 2, dtype=torch.float64)
+    base = goal_cost(xs, us, g.double(), q.double(), 0.01, 50.0)
+    full = goal_cost(xs, us, g.double(), q.double(), 0.01, 50.0, terminal_control=True)
+    torch.testing.assert_close(full - base, 50.0 * 0.01 * (us[:, -1] ** 2).sum(-1))
+
+
+def _trapped(**over) -> tuple[TAMPC, torch.Tensor]:
+    """A point TAMPC that pushed into a wall until recovery, and the state it stalled at."""
+    ctrl = _point_tampc(gp_steps=2, **over)
+    x = torch.tensor([0.0, -0.3, 0.1])
+    ctrl.reset(x)
+    up = torch.tensor([0.0, 1.0])
+    for _ in range(6):
+        x = _step(ctrl, x, up)
+    for _ in range(6):
+        x = _step(ctrl, x, up, blocked=True)
+    assert ctrl.mode == "recovery" and ctrl.trap_states.shape[0] == 1
+    return ctrl, x
+
+
+def test_trap_distance_pre_or_post_action():
+    """"pre" measures d at the state an action starts from, "post" at the state it reaches."""
+    for where in ("pre", "post"):
+        ctrl, x = _trapped(trap_distance=where)
+        ctrl._x0 = x.reshape(1, 1, 1, 3)
+        states = torch.stack([x + torch.tensor([0.0, 0.01 * (t + 1), 0.0]) for t in range(3)])
+        states, acts = states.reshape(1, 1, 3, 3), torch.tensor([0.0, 1.0]).expand(1, 1, 3, 2)
+        at = states if where == "post" else ctrl._prev_states(states)
+        unit = trap_unit_cost(at, acts, ctrl.trap_states, ctrl.trap_actions, IDX, 1e5)
+        want = ctrl.trap_weight * unit.sum(-1)
+        torch.testing.assert_close(ctrl._trap_cost(states, acts), want)
+    pre, _ = _trapped(trap_distance="pre")
+    post, _ = _trapped(trap_distance="post")
+    pre._x0 = post._x0 = x.reshape(1, 1, 1, 3)
+    assert not torch.allclose(pre._trap_cost(states, acts), post._trap_cost(states, acts))
+
+
+def test_recovery_cost_scale_step_counts_nominal_steps():
+    """"step": holding still d from the nearest target costs (d / v_nom)^2 (one nominal step away
+    at every step of the horizon costs 1); "none" leaves the squared distances (~1e-3 m^2)."""
+    for scale in ("step", "none"):
+        ctrl, x = _trapped(recovery_cost_scale=scale)
+        ctrl._arm = 0  # the bandit's one-hot arm of cost (a)
+        assert ctrl.bandit.arms[0].tolist() == [1.0, 0.0]
+        h, wt = ctrl.cfg.recovery_horizon, ctrl.cfg.terminal_weight
+        away = x + torch.tensor([0.05, 0.0, 0.0])  # 5 cm beside the stall (a nominal target)
+        j = ctrl._recovery_cost(away.expand(1, 1, h, 3).clone(), torch.zeros(1, 1, h, 2))
+        d2 = float(((ctrl._targets_a[:, :2] - away[:2]) ** 2).sum(-1).min())
+        want = d2 / ctrl.v_nom**2 if scale == "step" else (h + wt) * d2
+        assert math.isclose(float(j), want, rel_tol=1e-5)
+        if scale == "step":  # 5 cm at v_nom 3 cm per step: (5 / 3)^2
+            assert math.isclose(float(j), (0.05 / ctrl.v_nom) ** 2, rel_tol=1e-4)

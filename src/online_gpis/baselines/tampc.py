@@ -93,6 +93,9 @@ class TAMPCConfig:
     #: "original": that divided once more by the old w (the original code's quirk, kept by
     #: default: see docs/tampc.md)
     trap_renorm: Literal["exact", "original"] = "original"
+    #: where the trap cost's distance d is measured: "pre" (ours, the default so far: from the
+    #: state the action is applied at) or "post" (the setup's: from the predicted state after it)
+    trap_distance: Literal["pre", "post"] = "pre"
     # --- recovery
     recovery_horizon: int = 5
     #: recognised steps that end recovery
@@ -105,6 +108,10 @@ class TAMPCConfig:
     n_free_targets: int = 4
     #: also charge the trap cost in recovery (not part of TAMPC's recovery costs; off by default)
     recovery_trap_cost: bool = False
+    #: "none": the recovery costs as they are (squared distances, ~1e-3 m^2, near MPPI's lambda);
+    #: "step": each divided by (recovery_horizon + terminal_weight) v_nom^2, so that a plan one
+    #: nominal step nearer its targets at every step costs ~1 less (an option of ours, docs/tampc.md)
+    recovery_cost_scale: Literal["none", "step"] = "none"
     # --- bandit over the blend of the two recovery costs
     bandit_arms: int = 100
     thompson_every: int = 3
@@ -114,6 +121,9 @@ class TAMPCConfig:
     goal_q: tuple[float, ...] = (1.0, 1.0, 0.0, 0.0, 0.0)
     control_r: float = 0.01
     terminal_weight: float = 50.0
+    #: the terminal term weights the whole last-step goal cost, u^T R u included (the setup's);
+    #: False: the state part only (ours, the default so far)
+    terminal_control: bool = False
 
     def __post_init__(self) -> None:
         check(self.error_threshold > 0, f"error_threshold must be > 0, got {self.error_threshold}")
@@ -134,6 +144,11 @@ class TAMPCConfig:
         check(0 < self.trap_weight_decay <= 1, "trap_weight_decay must be in (0, 1]")
         check(self.trap_cost_cap > 0, f"trap_cost_cap must be > 0, got {self.trap_cost_cap}")
         check(self.trap_renorm in ("exact", "original"), f"trap_renorm: {self.trap_renorm!r}")
+        check(self.trap_distance in ("pre", "post"), f"trap_distance: {self.trap_distance!r}")
+        check(
+            self.recovery_cost_scale in ("none", "step"),
+            f"recovery_cost_scale must be 'none' or 'step': {self.recovery_cost_scale!r}",
+        )
         check(0 <= self.recovery_slow_factor < 1, "recovery_slow_factor must be in [0, 1)")
         check(self.bandit_arms >= 2, f"bandit_arms must be >= 2, got {self.bandit_arms}")
         check(self.bandit_obs_noise > 0, "bandit_obs_noise must be > 0")
@@ -153,10 +168,13 @@ def goal_cost(
     q: torch.Tensor,
     r: float,
     terminal_weight: float,
+    terminal_control: bool = False,
 ) -> torch.Tensor:
     """Quadratic goal cost of rollouts.
 
-    ``sum_t [(X_t - g)^T Q (X_t - g) + r |u_t|^2] + w_T (X_T - g)^T Q (X_T - g)``.
+    ``sum_t [(X_t - g)^T Q (X_t - g) + r |u_t|^2] + w_T (X_T - g)^T Q (X_T - g)``, and with
+    ``terminal_control`` also ``+ w_T r |u_T|^2`` (the terminal term is then w_T x the last step's
+    whole running cost).
 
     Args:
         states: (..., T, nx) states after each action; actions: (..., T, nu).
@@ -166,8 +184,10 @@ def goal_cost(
         (...,) cost.
     """
     e2 = (states - goal) ** 2 * q  # (..., T, nx)
-    running = e2.sum(-1) + r * (actions**2).sum(-1)  # (..., T)
-    return running.sum(-1) + terminal_weight * e2[..., -1, :].sum(-1)
+    u2 = r * (actions**2).sum(-1)  # (..., T)
+    running = e2.sum(-1) + u2
+    last = running[..., -1] if terminal_control else e2[..., -1, :].sum(-1)
+    return running.sum(-1) + terminal_weight * last
 
 
 def trap_unit_cost(
@@ -557,7 +577,8 @@ class TAMPC(Controller):
         self._v_full = 0.0  # best full-window nominal speed
         self._v_partial = 0.0  # best speed of a short nominal run, until a full window exists
         self._nominal_run: list[torch.Tensor] = []  # planar positions of the current nominal run
-        self._nominal_sa: deque[tuple[torch.Tensor, torch.Tensor]] = deque(
+        #: (state, action, next state) of the last nominal steps
+        self._nominal_sa: deque[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = deque(
             maxlen=c.n_nominal_targets
         )
         # transitions since local-mode start: X_t, u_t, X_t+1, f(X_t, u_t)
@@ -596,17 +617,20 @@ class TAMPC(Controller):
         return torch.cat([x0, states[:, :, :-1]], dim=2)
 
     def _trap_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """states (M, K, T, nx), actions (M, K, T, nu) -> (M, K): w x the unit trap cost, summed."""
+        """states (M, K, T, nx), actions (M, K, T, nu) -> (M, K): w x the unit trap cost, summed;
+        d from the state each action starts from (trap_distance "pre") or reaches ("post")."""
+        at = states if self.cfg.trap_distance == "post" else self._prev_states(states)
         unit = trap_unit_cost(
-            self._prev_states(states), actions, self.trap_states, self.trap_actions, self.idx,
-            self.cfg.trap_cost_cap,
+            at, actions, self.trap_states, self.trap_actions, self.idx, self.cfg.trap_cost_cap
         )  # (M, K, T)
         return self.trap_weight * unit.sum(-1)
 
     def _goal_trap_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """states (M, K, T, nx), actions (M, K, T, nu) -> (M, K): goal + trap cost."""
         c = self.cfg
-        j_g = goal_cost(states, actions, self.goal, self.q, c.control_r, c.terminal_weight)
+        j_g = goal_cost(
+            states, actions, self.goal, self.q, c.control_r, c.terminal_weight, c.terminal_control
+        )
         j_t = self._trap_cost(states, actions)
         self._terms_batch = {"goal": j_g, "trap": j_t}
         return j_g + j_t
@@ -626,6 +650,8 @@ class TAMPC(Controller):
             tp = targets.index_select(-1, self.idx)  # (n, p)
             d2 = ((pos[..., None, :] - tp) ** 2).sum(-1).amin(-1)  # (M, K, T)
             j = d2.sum(-1) + self.cfg.terminal_weight * d2[..., -1]  # (M, K)
+            if self.cfg.recovery_cost_scale == "step":
+                j = j / self._rec_scale
             terms[name] = j
             total = total + float(wi) * j
         if self.cfg.recovery_trap_cost:
@@ -682,12 +708,14 @@ class TAMPC(Controller):
             self.trap_states = torch.cat([self.trap_states, xs[i : i + 1]])
             self.trap_actions = torch.cat([self.trap_actions, us[i : i + 1]])
         if self._nominal_sa:
-            self._targets_a = torch.stack([s for s, _ in self._nominal_sa])
+            self._targets_a = torch.stack([s for s, _, _ in self._nominal_sa])
         else:
             self._targets_a = xs[:1]
         moved = (xn - xs).index_select(-1, self.idx).norm(dim=-1)  # (N,)
         top = torch.topk(moved, min(c.n_free_targets, moved.shape[0])).indices
         self._targets_b = xs[top]
+        # recovery_cost_scale "step": one nominal step's squared length over the whole horizon
+        self._rec_scale = (c.recovery_horizon + c.terminal_weight) * max(self.v_nom, 1e-6) ** 2
         self._set_mode("recovery")
         self.n_recoveries += 1
         self._recognised = 0
@@ -716,10 +744,11 @@ class TAMPC(Controller):
         if self.trap_states.shape[0] == 0 or not self._nominal_sa:
             return
         c = self.cfg
-        s = torch.stack([s for s, _ in self._nominal_sa])  # (n, nx)
-        a = torch.stack([a for _, a in self._nominal_sa])  # (n, nu)
+        s = torch.stack([s for s, _, _ in self._nominal_sa])  # (n, nx)
+        a = torch.stack([a for _, a, _ in self._nominal_sa])  # (n, nu)
+        at = torch.stack([xn for _, _, xn in self._nominal_sa]) if c.trap_distance == "post" else s
         j_g = ((s - self.goal) ** 2 * self.q).sum(-1) + c.control_r * (a**2).sum(-1)  # (n,)
-        unit = trap_unit_cost(s, a, self.trap_states, self.trap_actions, self.idx, c.trap_cost_cap)
+        unit = trap_unit_cost(at, a, self.trap_states, self.trap_actions, self.idx, c.trap_cost_cap)
         g, t = float(j_g.mean()), float(unit.mean())
         if t <= 1e-12 or g <= 0:
             return  # nominal actions never pointed at a trap: nothing to compare with
@@ -762,7 +791,7 @@ class TAMPC(Controller):
         self.gp.add(x, u, xn - pred)
         mode = self.mode  # the mode this step was taken in
         if mode == "nominal":
-            self._nominal_sa.append((x, u))
+            self._nominal_sa.append((x, u, xn))
             self.trap_weight *= c.trap_weight_decay
             self._update_v_nom(x, xn)
             if high:
