@@ -311,7 +311,7 @@ class _Cache:
     w32: torch.Tensor | None = None
     r32: float = 0.0
     alpha_l1: float = 0.0
-    #: float64 operands of the fused mean recheck: (3, N) scaled centred coordinates, (1, N) s2 alpha
+    #: (3, N) float64 scaled centred training coordinates of the compiled mean recheck (_mean64)
     x64t: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
