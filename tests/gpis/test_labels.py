@@ -51,6 +51,24 @@ def test_projection_ratio_reads_sliding_as_obstructed():
         dynamics_labels(x_t, x_next, x_pred, ratio="angle")
 
 
+def test_split_ratio_keeps_visited_free_and_puts_the_predicted_point_inside():
+    x_t = torch.zeros(4, 3)
+    # a 45-degree slide along a wall, free motion, a dead stop, a shallow 11-degree slide
+    x_pred = torch.tensor([[0.03, 0.03, 0.0], [0.03, 0.0, 0.0], [0.03, 0.0, 0.0], [0.006, 0.03, 0.0]])
+    x_next = torch.tensor([[0.0, 0.03, 0.0], [0.03, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.03, 0.0]])
+    split = dynamics_labels(x_t, x_next, x_pred, ratio="split")
+    dist = dynamics_labels(x_t, x_next, x_pred)
+    torch.testing.assert_close(split.visited_labels, dist.visited_labels)  # eq. 2 for the visited point
+    p = (x_pred.double() - x_t.double()).norm(dim=-1)
+    kept = 1 - (x_next.double() - x_pred.double()).norm(dim=-1) / p  # 0.293, 1, 0, 0.804
+    torch.testing.assert_close(split.pred_labels, 2 * kept - 1)
+    assert split.pred_labels[0] < -0.4 < 0.41 < dist.pred_labels[0]  # the slide: interior, not free
+    assert split.pred_labels[1] == 1.0 and split.pred_labels[2] == -1.0  # the extremes agree with eq. 2
+    # an error larger than the predicted motion (pushed back) floors at 0: label -1
+    back = dynamics_labels(x_t[:1], torch.tensor([[-0.03, 0.0, 0.0]]), x_pred[1:2], ratio="split")
+    assert back.pred_labels.tolist() == [-1.0]
+
+
 def test_zero_predicted_displacement():
     x_t = torch.zeros(2, 3)
     x_pred = torch.tensor([[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0]])

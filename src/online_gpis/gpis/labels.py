@@ -86,9 +86,15 @@ def dynamics_labels(
             |X^_t+1 - X_t|^2``, floored at 0): with "distance" a push that slides along a wall
             reads as nearly free (a diagonal push at 45 degrees gives ~0.7), with "projection" as
             half obstructed (~0.5), and a push straight back gives 0 instead of up to 1.
+            "split": the visited point keeps eq. 2's distance ratio (it was reached, so it is
+            free), and the predicted point's Y is the share of the predicted displacement that the
+            prediction error did not cancel, ``1 - |X_t+1 - X^_t+1| / |X^_t+1 - X_t|`` in [0, 1]:
+            the same as eq. 2 for free motion (1) and a dead stop (0), and for a slide along a wall
+            the share not lost into it (45 degrees: 0.29, so the predicted point, 2.1 cm inside
+            the wall at a 3 cm step, reads as interior).
     """
-    if ratio not in ("distance", "projection"):
-        raise ValueError(f"ratio must be 'distance' or 'projection', got {ratio!r}")
+    if ratio not in ("distance", "projection", "split"):
+        raise ValueError(f"ratio must be 'distance', 'projection' or 'split', got {ratio!r}")
     if gamma < 1.0:
         raise ValueError(f"gamma must be >= 1, got {gamma}")
     if not 0.0 < delta <= 1.0:
@@ -104,13 +110,17 @@ def dynamics_labels(
     d_pred = (x_pred - x_t).norm(dim=-1)
     moving = d_pred > min_pred_disp
     safe = torch.where(moving, d_pred, torch.ones_like(d_pred))
-    if ratio == "distance":
+    if ratio in ("distance", "split"):
         r = gamma * (x_next - x_t).norm(dim=-1) / safe
     else:
         r = gamma * ((x_next - x_t) * (x_pred - x_t)).sum(-1).clamp_min(0.0) / safe**2
     y = torch.where(moving, r.clamp(max=1.0), torch.ones_like(r))
+    y_pred = y
+    if ratio == "split":
+        kept = (1.0 - (x_next - x_pred).norm(dim=-1) / safe).clamp(0.0, 1.0)
+        y_pred = torch.where(moving, (gamma * kept).clamp(max=1.0), torch.ones_like(kept))
     pred = x_t + delta * (x_pred - x_t)
-    return LabelledPoints(x_next, y, pred, 2.0 * y - 1.0, moving)
+    return LabelledPoints(x_next, y, pred, 2.0 * y_pred - 1.0, moving)
 
 
 # ----------------------------------------------------------------------------- visual labels

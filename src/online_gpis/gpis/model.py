@@ -64,8 +64,10 @@ class GPISConfig:
     min_pred_disp: float = 1e-6
     #: the ratio of eq. 2: "distance" (the paper's, |dX_real| / |dX_pred|) or "projection" (the
     #: progress along the predicted direction, dX_real . dX_pred / |dX_pred|^2; an option, not the
-    #: paper's: sliding along a wall then reads as obstructed, see docs/results.md)
-    label_ratio: Literal["distance", "projection"] = "distance"
+    #: paper's: sliding along a wall then reads as obstructed, see docs/results.md) or "split"
+    #: (eq. 2's ratio for the visited point, the share of the predicted motion not lost to the
+    #: prediction error for the predicted point; an option, see gpis.labels.dynamics_labels)
+    label_ratio: Literal["distance", "projection", "split"] = "distance"
     #: contact radius of the visual labels (m)
     r_c: float = 0.01
     #: clean the dynamics labels with visual labels where the task has a camera (paper III.A.2)
@@ -140,8 +142,8 @@ class GPISConfig:
         check(self.gamma >= 1.0, f"gamma must be >= 1, got {self.gamma}")
         check(0.0 < self.delta <= 1.0, f"delta must be in (0, 1], got {self.delta}")
         check(
-            self.label_ratio in ("distance", "projection"),
-            f"label_ratio must be 'distance' or 'projection', got {self.label_ratio!r}",
+            self.label_ratio in ("distance", "projection", "split"),
+            f"label_ratio must be 'distance', 'projection' or 'split', got {self.label_ratio!r}",
         )
         check(
             isinstance(self.d_max, int) and not isinstance(self.d_max, bool) and self.d_max >= 1,
