@@ -67,6 +67,10 @@ def test_split_ratio_keeps_visited_free_and_puts_the_predicted_point_inside():
     # an error larger than the predicted motion (pushed back) floors at 0: label -1
     back = dynamics_labels(x_t[:1], torch.tensor([[-0.03, 0.0, 0.0]]), x_pred[1:2], ratio="split")
     assert back.pred_labels.tolist() == [-1.0]
+    # delta < 1: the interpolated point's Y moves from eq. 2's toward the kept share by delta
+    quarter = dynamics_labels(x_t, x_next, x_pred, delta=0.25, ratio="split")
+    y = dist.visited_labels
+    torch.testing.assert_close(quarter.pred_labels, 2 * (y + 0.25 * (kept - y)) - 1)
 
 
 def test_zero_predicted_displacement():

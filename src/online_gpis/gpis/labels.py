@@ -91,7 +91,9 @@ def dynamics_labels(
             prediction error did not cancel, ``1 - |X_t+1 - X^_t+1| / |X^_t+1 - X_t|`` in [0, 1]:
             the same as eq. 2 for free motion (1) and a dead stop (0), and for a slide along a wall
             the share not lost into it (45 degrees: 0.29, so the predicted point, 2.1 cm inside
-            the wall at a 3 cm step, reads as interior).
+            the wall at a 3 cm step, reads as interior). With delta < 1 the labelled point lies
+            only a fraction delta of the way to X^_t+1, and its Y moves from eq. 2's by that
+            fraction: ``(1 - delta) Y + delta Y_kept`` (delta 1: the kept share; delta -> 0: eq. 2).
     """
     if ratio not in ("distance", "projection", "split"):
         raise ValueError(f"ratio must be 'distance', 'projection' or 'split', got {ratio!r}")
@@ -118,7 +120,8 @@ def dynamics_labels(
     y_pred = y
     if ratio == "split":
         kept = (1.0 - (x_next - x_pred).norm(dim=-1) / safe).clamp(0.0, 1.0)
-        y_pred = torch.where(moving, (gamma * kept).clamp(max=1.0), torch.ones_like(kept))
+        y_kept = torch.where(moving, (gamma * kept).clamp(max=1.0), torch.ones_like(kept))
+        y_pred = (1.0 - delta) * y + delta * y_kept  # delta 1: exactly the kept share
     pred = x_t + delta * (x_pred - x_t)
     return LabelledPoints(x_next, y, pred, 2.0 * y_pred - 1.0, moving)
 

@@ -66,7 +66,8 @@ class GPISConfig:
     #: progress along the predicted direction, dX_real . dX_pred / |dX_pred|^2; an option, not the
     #: paper's: sliding along a wall then reads as obstructed, see docs/results.md) or "split"
     #: (eq. 2's ratio for the visited point, the share of the predicted motion not lost to the
-    #: prediction error for the predicted point; an option, see gpis.labels.dynamics_labels)
+    #: prediction error for the predicted point, blended with eq. 2's by delta; an option, see
+    #: gpis.labels.dynamics_labels and docs/results.md)
     label_ratio: Literal["distance", "projection", "split"] = "distance"
     #: contact radius of the visual labels (m)
     r_c: float = 0.01
