@@ -4,9 +4,10 @@ distance field of the environment built once from the camera's partial view P, n
 The field: P's points are voxelised (a voxel holding a point is occupied); scipy's exact
 Euclidean distance transform (``scipy.ndimage.distance_transform_edt``) gives every free voxel its
 distance to the nearest occupied one and every occupied voxel its distance to the nearest free
-one, so ``sdf = d_out - d_in`` (m, voxel centres). Queries read it by trilinear interpolation,
-batched in torch; outside the grid the field is "far" (+inf). What the camera did not see (the
-hook's top behind the barrier) is free space to this planner, which is why it fails (paper: 0/30).
+one, so ``sdf = d_out - d_in`` (m, voxel centres). Queries read it by trilinear interpolation
+(a compiled loop on the CPU, ``grid_sample`` elsewhere); outside the grid the field is "far"
+(+inf). What the camera did not see (the hook's top behind the barrier) is free space to this
+planner, which is why it fails (paper: 0/30).
 
 The cost per rollout: eq. 4's goal cost plus ``C`` per (t, component) whose field value is at or
 below ``margin_m`` (the rope's radius: link centres closer than that touch the surface).
@@ -173,8 +174,9 @@ class VoxelSDF:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """Field values (...) at x (..., 3) by trilinear interpolation; +inf off the grid (within
         one voxel outside its faces the value blends with it). On the CPU a compiled loop
-        (``online_gpis.native``; ~10x faster than ``grid_sample`` here, the same values to
-        rounding) when available and ``self.compiled``; elsewhere one fused ``grid_sample``."""
+        (``online_gpis.native``; 3x faster than ``grid_sample`` on a plan's 11.25 M points,
+        ``benchmarks/bench_partial_sdf.py``, the same values to rounding) when available and
+        ``self.compiled``; elsewhere one fused ``grid_sample``."""
         if self.compiled and x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64):
             lib = _trilinear_lib()
             if lib is not None:
