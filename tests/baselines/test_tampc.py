@@ -445,19 +445,23 @@ def _trapped(**over) -> tuple[TAMPC, torch.Tensor]:
 
 def test_trap_distance_pre_or_post_action():
     """"pre" measures d at the state an action starts from, "post" at the state it reaches."""
+    ctrls = {}
     for where in ("pre", "post"):
         ctrl, x = _trapped(trap_distance=where)
-        ctrl._x0 = x.reshape(1, 1, 1, 3)
         states = torch.stack([x + torch.tensor([0.0, 0.01 * (t + 1), 0.0]) for t in range(3)])
         states, acts = states.reshape(1, 1, 3, 3), torch.tensor([0.0, 1.0]).expand(1, 1, 3, 2)
-        at = states if where == "post" else ctrl._prev_states(states)
+        starts = torch.cat([x.reshape(1, 1, 1, 3), states[:, :, :-1]], dim=2)
+        at = states if where == "post" else starts
         unit = trap_unit_cost(at, acts, ctrl.trap_states, ctrl.trap_actions, IDX, 1e5)
         want = ctrl.trap_weight * unit.sum(-1)
-        torch.testing.assert_close(ctrl._trap_cost(states, acts), want)
-    pre, _ = _trapped(trap_distance="pre")
-    post, _ = _trapped(trap_distance="post")
-    pre._x0 = post._x0 = x.reshape(1, 1, 1, 3)
-    assert not torch.allclose(pre._trap_cost(states, acts), post._trap_cost(states, acts))
+        torch.testing.assert_close(ctrl.trap_cost(states, acts, start=x), want)
+        ctrls[where] = ctrl
+    pre = ctrls["pre"].trap_cost(states, acts, start=x)
+    assert not torch.allclose(pre, ctrls["post"].trap_cost(states, acts, start=x))
+    # without ``start``: the state of the last command
+    last = ctrls["pre"].command(x)
+    assert last.shape == (2,)
+    torch.testing.assert_close(ctrls["pre"].trap_cost(states, acts), pre)
 
 
 def test_recovery_cost_scale_step_counts_nominal_steps():
@@ -465,12 +469,12 @@ def test_recovery_cost_scale_step_counts_nominal_steps():
     at every step of the horizon costs 1); "none" leaves the squared distances (~1e-3 m^2)."""
     for scale in ("step", "none"):
         ctrl, x = _trapped(recovery_cost_scale=scale)
-        ctrl._arm = 0  # the bandit's one-hot arm of cost (a)
-        assert ctrl.bandit.arms[0].tolist() == [1.0, 0.0]
+        assert ctrl.bandit.arms[0].tolist() == [1.0, 0.0]  # the one-hot arm of cost (a)
         h, wt = ctrl.cfg.recovery_horizon, ctrl.cfg.terminal_weight
         away = x + torch.tensor([0.05, 0.0, 0.0])  # 5 cm beside the stall (a nominal target)
-        j = ctrl._recovery_cost(away.expand(1, 1, h, 3).clone(), torch.zeros(1, 1, h, 2))
-        d2 = float(((ctrl._targets_a[:, :2] - away[:2]) ** 2).sum(-1).min())
+        j = ctrl.recovery_cost(away.expand(1, 1, h, 3).clone(), torch.zeros(1, 1, h, 2), arm=0)
+        targets_a, _ = ctrl.recovery_targets
+        d2 = float(((targets_a[:, :2] - away[:2]) ** 2).sum(-1).min())
         want = d2 / ctrl.v_nom**2 if scale == "step" else (h + wt) * d2
         assert math.isclose(float(j), want, rel_tol=1e-5)
         if scale == "step":  # 5 cm at v_nom 3 cm per step: (5 / 3)^2

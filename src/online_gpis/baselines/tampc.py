@@ -536,7 +536,7 @@ class TAMPC(Controller):
                                        self.mppi_cfg.horizon, 1),
             "local": self._make_mppi(self._local_dynamics, self._goal_trap_cost,
                                      self.mppi_cfg.horizon, m_local),
-            "recovery": self._make_mppi(self._local_dynamics, self._recovery_cost,
+            "recovery": self._make_mppi(self._local_dynamics, self.recovery_cost,
                                         c.recovery_horizon, m_local),
         }
         self._x0 = torch.zeros(nx, **kw)
@@ -610,16 +610,20 @@ class TAMPC(Controller):
             nxt = nxt + self.gp.sample(x, u)
         return nxt
 
-    def _prev_states(self, states: torch.Tensor) -> torch.Tensor:
+    def _prev_states(self, states: torch.Tensor, start: torch.Tensor | None = None) -> torch.Tensor:
         """(M, K, T, nx) states after each action -> (M, K, T, nx) states each action starts from."""
         m, k, _, nx = states.shape
-        x0 = self._x0.to(states).expand(m, k, 1, nx)
+        x0 = (self._x0 if start is None else start).to(states).expand(m, k, 1, nx)
         return torch.cat([x0, states[:, :, :-1]], dim=2)
 
-    def _trap_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """states (M, K, T, nx), actions (M, K, T, nu) -> (M, K): w x the unit trap cost, summed;
-        d from the state each action starts from (trap_distance "pre") or reaches ("post")."""
-        at = states if self.cfg.trap_distance == "post" else self._prev_states(states)
+    def trap_cost(
+        self, states: torch.Tensor, actions: torch.Tensor, start: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The trap cost MPPI sees: states (M, K, T, nx) after each action, actions (M, K, T, nu)
+        -> (M, K), the trap weight w x the unit trap cost summed over T. d is measured from the
+        state each action starts from (trap_distance "pre": ``start`` (nx,), by default the state
+        of the last :meth:`command`, then the rollout's states) or the state it reaches ("post")."""
+        at = states if self.cfg.trap_distance == "post" else self._prev_states(states, start)
         unit = trap_unit_cost(
             at, actions, self.trap_states, self.trap_actions, self.idx, self.cfg.trap_cost_cap
         )  # (M, K, T)
@@ -631,17 +635,26 @@ class TAMPC(Controller):
         j_g = goal_cost(
             states, actions, self.goal, self.q, c.control_r, c.terminal_weight, c.terminal_control
         )
-        j_t = self._trap_cost(states, actions)
+        j_t = self.trap_cost(states, actions)
         self._terms_batch = {"goal": j_g, "trap": j_t}
         return j_g + j_t
 
-    def _recovery_cost(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """states (M, K, T, nx), actions (M, K, T, nu) -> (M, K): the bandit's blend of two goal
-        costs with the goal cost's structure (running + terminal weight x last step, + u^T R u):
+    @property
+    def recovery_targets(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The recovery costs' targets, set on entering recovery: (a) the last nominal states
+        (n_a, nx) and (b) the largest-move states (n_b, nx)."""
+        return self._targets_a, self._targets_b
+
+    def recovery_cost(
+        self, states: torch.Tensor, actions: torch.Tensor, arm: int | None = None
+    ) -> torch.Tensor:
+        """The recovery cost MPPI sees: states (M, K, T, nx), actions (M, K, T, nu) -> (M, K), the
+        blend of the bandit's arm (by default the arm drawn for this recovery) of two goal costs
+        with the goal cost's structure (running + terminal weight x last step, + u^T R u):
         (a) squared planar distance to the nearest of the last nominal states and
-        (b) the same to the nearest of the largest-move states."""
+        (b) the same to the nearest of the largest-move states (:attr:`recovery_targets`)."""
         pos = states.index_select(-1, self.idx)  # (M, K, T, p)
-        w = self.bandit.arms[self._arm]
+        w = self.bandit.arms[self._arm if arm is None else arm]
         total = self.cfg.control_r * (actions**2).sum(-1).sum(-1)  # (M, K)
         terms: dict[str, torch.Tensor] = {}
         for name, targets, wi in (("rec_a", self._targets_a, w[0]), ("rec_b", self._targets_b, w[1])):
@@ -655,7 +668,7 @@ class TAMPC(Controller):
             terms[name] = j
             total = total + float(wi) * j
         if self.cfg.recovery_trap_cost:
-            j_t = self._trap_cost(states, actions)
+            j_t = self.trap_cost(states, actions)
             terms["trap"] = j_t
             total = total + j_t
         self._terms_batch = terms
