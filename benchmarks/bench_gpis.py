@@ -188,7 +188,8 @@ def bench_scale(name: str, n_train: int, n_query: int, n_comp: int, device: torc
 
 
 #: the rope's speed options (GPISConfig fields); the controller's J_e call uses var="local"
-ROPE_FAST = dict(mean_precision="float32", screen="bounds", local_points=64, fit_subset=750)
+ROPE_FAST = dict(mean_precision="float32", screen="bounds", local_points=64, fit_subset=750,
+                 kernel_rows="compiled")
 
 
 def _best(fn, repeat: int) -> float:
@@ -221,12 +222,13 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     warm = dict(lengthscale_init=pre.lengthscale, outputscale_init=pre.outputscale, noise_init=pre.noise)
     cfgs = {
         "before": GPISConfig(**base, **warm),
-        "eager": GPISConfig(**base, **warm, **{**fast, "fused_kernels": False}),
+        "eager": GPISConfig(**base, **warm, **{**fast, "fused_kernels": False, "kernel_rows": "matmul"}),
+        "matmul rows": GPISConfig(**base, **warm, **{**fast, "kernel_rows": "matmul"}),
         "after": GPISConfig(**base, **warm, **fast),
     }
     if not fused.available():
         print(f"  (the compiled kernel is not available: {fused.unavailable_reason()}; 'after' = 'eager')")
-    je_var = {"before": "fast", "eager": "local", "after": "local"}
+    je_var = {"before": "fast", "eager": "local", "matmul rows": "local", "after": "local"}
     models = {}
     for name, cfg in cfgs.items():
         g = GPIS(cfg, prior=prior)
@@ -248,8 +250,8 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     print(f"\n== rope: N {len(x)}, K {k} x T {t} x n {n} = {k * t * n} rollout points, "
           f"labels <= 0: {int((y <= 0).sum())}, < 1: {int((y < 1).sum())}; speed options {fast}")
     print("   (before: the dense defaults; eager: the speed options with torch's eager chunks; "
-          "after: the same"
-          " with the compiled kernel, gpis/fused.py; best of --repeat, interleaved)")
+          "after: the same with the compiled kernels, gpis/fused.py; matmul rows: after, but K and "
+          "the exact-variance rows from torch's matmul form; best of --repeat, interleaved)")
     rows: dict[str, dict[str, float]] = {}
     for th in threads:
         torch.set_num_threads(th)
@@ -271,7 +273,7 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
         print(f"  {name:24s}" + "".join(f"{r[c] * 1e3:19.0f} ms" for c in cols))
     for th in threads:
         a = rows[f"after, {th} thread(s)"]
-        for ref in ("before", "eager"):
+        for ref in ("before", "eager", "matmul rows"):
             b = rows[f"{ref}, {th} thread(s)"]
             print(f"  after / {ref} at {th} thread(s): " + ", ".join(f"{c} {b[c] / a[c]:.1f}x" for c in cols))
     # exactness: the same hyperparameters in both (set from the fitted ones, no refit)
@@ -282,7 +284,8 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
         g.add(x, y)
         g.set_hyperparameters(pre.lengthscale, pre.outputscale, pre.noise)
     pr, pn = ref.posterior(roll, var="screen"), new.posterior(roll, var="screen")
-    eager = GPIS(GPISConfig(**{**base, "fit_steps": 0, **fast, "fused_kernels": False}), prior=prior)
+    no_c = {"fused_kernels": False, "kernel_rows": "matmul"}
+    eager = GPIS(GPISConfig(**{**base, "fit_steps": 0, **fast, **no_c}), prior=prior)
     eager.add(x, y)
     eager.set_hyperparameters(pre.lengthscale, pre.outputscale, pre.noise)
     pe = eager.posterior(roll, var="screen")

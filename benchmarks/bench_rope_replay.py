@@ -37,6 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--calls", type=int, default=3)
     p.add_argument("--fused", default="true,false", help="gpis.fused_kernels settings to compare")
     p.add_argument("--obstacle-kernel", default="compiled,torch", help="cost.obstacle_kernel settings")
+    p.add_argument("--kernel-rows", default="compiled",
+                   help="gpis.kernel_rows settings (K and the exact-variance rows; runs before it: matmul)")
     args = p.parse_args(argv)
     run = Path(args.run)
     for name in ("config.json", "steps.csv", "gpis.npz"):
@@ -53,17 +55,18 @@ def main(argv: list[str] | None = None) -> int:
     state = torch.as_tensor(step_states(rows, nx, prefix)[-1], dtype=torch.float32)
     print(f"{run}: {cfg.task} / {cfg.method} / seed {cfg.seed}, state of step {len(rows)} ({prefix}), "
           f"K {cfg.mppi.samples} x T {cfg.mppi.horizon}")
-    print("| threads | GPIS mean loop | eq. 5 | N | \\|O\\| | plan (ms) | GPIS queries | eq. 5 | rollouts |\n"
-          "|---:|---|---|---:|---:|---:|---:|---:|---:|")
+    print("| threads | GPIS mean loop | eq. 5 | kernel rows | N | \\|O\\| | plan (ms) | GPIS queries | eq. 5 "
+          "| rollouts |\n|---:|---|---|---|---:|---:|---:|---:|---:|---:|")
     variants = [
-        (int(th), fu.strip().lower() == "true", ok.strip())
+        (int(th), fu.strip().lower() == "true", ok.strip(), kr.strip())
         for th in args.threads.split(",")
         for fu in args.fused.split(",")
         for ok in args.obstacle_kernel.split(",")
+        for kr in args.kernel_rows.split(",")
     ]
-    for th, fused, kernel in variants:
+    for th, fused, kernel, rows_kind in variants:
         torch.set_num_threads(th)
-        gcfg = dataclasses.replace(cfg.gpis, fused_kernels=fused)
+        gcfg = dataclasses.replace(cfg.gpis, fused_kernels=fused, kernel_rows=rows_kind)
         vcfg = dataclasses.replace(cfg, cost=dataclasses.replace(cfg.cost, obstacle_kernel=kernel))
         ctrl = make_controller(vcfg, binding)
         ctrl.gpis = GPIS.load_npz(str(run / "gpis.npz"), cfg=gcfg, prior=ctrl.gpis.prior)
@@ -84,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
             parts["r"].append(d.get("rollout_s", float("nan")))
         n_o = int(ctrl._obstacles[0].shape[0]) if ctrl._obstacles is not None else 0
         med = {k: float(np.median(v)) * 1e3 for k, v in parts.items()}
-        print(f"| {th} | {'compiled' if fused else 'eager'} | {kernel} | {len(ctrl.gpis)} | {n_o} | "
+        print(f"| {th} | {'compiled' if fused else 'eager'} | {kernel} | {rows_kind} | {len(ctrl.gpis)} "
+              f"| {n_o} | "
               f"{med['plan']:.0f} | "
               f"{med['q']:.0f} | {med['o']:.0f} | {med['r']:.0f} |")
     return 0

@@ -105,3 +105,74 @@ def test_gpis_decisions_equal_with_and_without_the_compiled_kernel(nu: float) ->
     both64 = (a.mean_err == 0) & (b.mean_err == 0)
     assert both64.any() and (a.mean - b.mean)[both64].abs().max() <= 1e-10
     assert ((a.mean - b.mean).abs() <= a.mean_err + b.mean_err + 1e-10).all()
+
+
+# ----------------------------------------------------------------------------- float64 kernel rows
+
+
+def _direct(q: torch.Tensor, x: torch.Tensor, nu: float) -> torch.Tensor:
+    """k_u from coordinate-wise differences (no matmul form), in float64."""
+    a = ((q[:, None, :] - x[None, :, :]) ** 2).sum(-1).sqrt()
+    e = torch.exp(-a)
+    return {0.5: e, 1.5: (1 + a) * e, 2.5: (1 + a + a * a / 3) * e}[nu]
+
+
+@needs_fused
+@pytest.mark.parametrize("nu", [0.5, 1.5, 2.5])
+@pytest.mark.parametrize("threads", [1, 3])
+def test_kernel_rows_match_the_direct_float64_kernel(nu: float, threads: int) -> None:
+    g = torch.Generator().manual_seed(4)
+    q = torch.randn(301, 3, generator=g, dtype=torch.float64) * 2
+    x = torch.randn(157, 3, generator=g, dtype=torch.float64) * 2
+    got = fused.kernel_rows(q, x.T.contiguous(), nu, 0.7, threads=threads)
+    assert got.shape == (301, 157) and got.dtype == torch.float64
+    assert (got - 0.7 * _direct(q, x, nu)).abs().max() <= 1e-15
+
+
+@needs_fused
+def test_kernel_rows_gram_is_symmetric_with_the_outputscale_on_its_diagonal() -> None:
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(500, 3, generator=g, dtype=torch.float64)
+    x[7] = x[3] + 1e-9  # near-duplicates, where the matmul form's distance is rounding noise
+    k = fused.kernel_rows(x, x.T.contiguous(), 0.5, 0.45, threads=2)
+    assert torch.equal(k, k.T) and torch.equal(k.diagonal(), torch.full((500,), 0.45, dtype=torch.float64))
+    assert abs(float(k[3, 7]) - 0.45 * (1 - 3**0.5 * 1e-9)) <= 1e-15
+
+
+@needs_fused
+def test_kernel_rows_reject_bad_input() -> None:
+    q, xt = torch.zeros(4, 3, dtype=torch.float64), torch.zeros(3, 5, dtype=torch.float64)
+    with pytest.raises(ValueError, match="float64"):
+        fused.kernel_rows(q.float(), xt, 0.5)
+    with pytest.raises(ValueError, match="expected q"):
+        fused.kernel_rows(q, xt.T, 0.5)
+    with pytest.raises(ValueError, match="nu must be"):
+        fused.kernel_rows(q, xt, 2.0)
+    with pytest.raises(ValueError, match="outputscale"):
+        fused.kernel_rows(q, xt, 0.5, float("nan"))
+
+
+@needs_fused
+@pytest.mark.parametrize("nu", [0.5, 1.5])
+def test_gpis_compiled_kernel_rows_give_the_same_posterior(nu: float) -> None:
+    """kernel_rows="compiled" (K and the exact-variance rows from gpis/fused.py) and "matmul"
+    give the same posterior to the matmul form's rounding, and the same J_c decisions."""
+    g = torch.Generator().manual_seed(6)
+    x = torch.rand(400, 3, generator=g, dtype=torch.float64) * 0.3
+    y = torch.where(x[:, 2] < 0.1, -0.5, 1.0) + 0.05 * torch.randn(400, generator=g, dtype=torch.float64)
+    q = torch.rand(20_000, 3, generator=g, dtype=torch.float64) * 0.36 - 0.03
+    fast = dict(nu=nu, zeta=0.75, fit_steps=0, mean_precision="float32", screen="bounds", local_points=24)
+    posts, exact = [], []
+    for rows in ("compiled", "matmul"):
+        gp = GPIS(GPISConfig(**fast, kernel_rows=rows))
+        gp.add(x, y)
+        gp.set_hyperparameters(0.05, 0.6, 1e-3)
+        posts.append(gp.posterior(q, var="screen"))
+        exact.append(gp.posterior(q[:2000], var="all"))
+    a, b = posts
+    assert torch.equal(a.upper <= 0, b.upper <= 0) and (a.upper <= 0).any()
+    assert a.var_exact.any() and torch.equal(a.var_exact, b.var_exact)
+    both = a.var_exact & b.var_exact
+    assert (a.var[both] - b.var[both]).abs().max() <= 1e-6 * 0.6
+    ea, eb = exact
+    assert (ea.mean - eb.mean).abs().max() <= 1e-6 and (ea.var - eb.var).abs().max() <= 1e-6 * 0.6

@@ -80,10 +80,45 @@ void NAME(const T *q, const T *xt, const T *w, long m, long n, int nu2, int c, T
 }
 KSUM(float, gpis_ksum_f32, sqrtf, expf)
 KSUM(double, gpis_ksum_f64, sqrt, exp)
+
+/* out[i*n + j] = s2 * K(|q_i - x_j|) in double: kernel rows (the Gram matrix when q = x) from
+   coordinate-wise differences; a row's entries do not depend on the other rows, and the
+   differences are taken in the same order whichever point comes first, so K(x, x) is exactly
+   symmetric with exactly s2 on its diagonal. */
+void gpis_krows_f64(const double *q, const double *xt, long m, long n, int nu2, double s2,
+                    double *out) {
+    const double *x0 = xt, *x1 = xt + n, *x2 = xt + 2 * n;
+    for (long i = 0; i < m; ++i) {
+        const double qx = q[3 * i], qy = q[3 * i + 1], qz = q[3 * i + 2];
+        double *o = out + i * n;
+        if (nu2 == 1) {
+            _Pragma("omp simd")
+            for (long j = 0; j < n; ++j) {
+                double dx = qx - x0[j], dy = qy - x1[j], dz = qz - x2[j];
+                o[j] = s2 * exp(-sqrt(dx * dx + dy * dy + dz * dz));
+            }
+        } else if (nu2 == 3) {
+            _Pragma("omp simd")
+            for (long j = 0; j < n; ++j) {
+                double dx = qx - x0[j], dy = qy - x1[j], dz = qz - x2[j];
+                double a = sqrt(dx * dx + dy * dy + dz * dz);
+                o[j] = s2 * ((1 + a) * exp(-a));
+            }
+        } else {
+            _Pragma("omp simd")
+            for (long j = 0; j < n; ++j) {
+                double dx = qx - x0[j], dy = qy - x1[j], dz = qz - x2[j];
+                double a2 = dx * dx + dy * dy + dz * dz, a = sqrt(a2);
+                o[j] = s2 * ((1 + a + a2 / 3) * exp(-a));
+            }
+        }
+    }
+}
 """
 
-_PTR, _LONG, _INT = ctypes.c_void_p, ctypes.c_long, ctypes.c_int
+_PTR, _LONG, _INT, _DOUBLE = ctypes.c_void_p, ctypes.c_long, ctypes.c_int, ctypes.c_double
 _SIGNATURE = [_PTR, _PTR, _PTR, _LONG, _LONG, _INT, _INT, _PTR]
+_ROWS_SIGNATURE = [_PTR, _PTR, _LONG, _LONG, _INT, _DOUBLE, _PTR]
 
 
 def _self_test(lib: ctypes.CDLL) -> None:
@@ -105,10 +140,14 @@ def _self_test(lib: ctypes.CDLL) -> None:
             err = float((got.double() - ref).abs().max() / (k @ w.abs().T).max())
             if not err <= tol:
                 raise RuntimeError(f"self-test failed (nu {nu2 / 2}, {dtype}): relative error {err:.2e}")
+        rows = _call_rows(lib, q, x.T.contiguous(), nu2, 0.7, 1)
+        err = float((rows - 0.7 * k).abs().max())
+        if not err <= 1e-14:
+            raise RuntimeError(f"self-test failed (kernel rows, nu {nu2 / 2}): error {err:.2e}")
 
 
 def _state() -> tuple[ctypes.CDLL | None, str | None]:
-    sig = {"gpis_ksum_f32": _SIGNATURE, "gpis_ksum_f64": _SIGNATURE}
+    sig = {"gpis_ksum_f32": _SIGNATURE, "gpis_ksum_f64": _SIGNATURE, "gpis_krows_f64": _ROWS_SIGNATURE}
     return native.load("gpis_fused", _SOURCE, sig, _self_test, switches=("ONLINE_GPIS_FUSED",))
 
 
@@ -150,6 +189,62 @@ def _call(
     return out
 
 
+def _call_rows(
+    lib: ctypes.CDLL, q: torch.Tensor, xt: torch.Tensor, nu2: int, s2: float, threads: int
+) -> torch.Tensor:
+    m, n = q.shape[0], xt.shape[1]
+    out = torch.empty(m, n, dtype=torch.float64)
+
+    def run(lo: int, hi: int) -> None:
+        lib.gpis_krows_f64(q.data_ptr() + 3 * lo * 8, xt.data_ptr(), hi - lo, n, nu2, s2,
+                           out.data_ptr() + lo * n * 8)
+
+    native.run_rows(m, threads, run, min_rows=64)
+    return out
+
+
+def _check_nu(nu: float) -> int:
+    nu2 = round(2 * nu)
+    if nu2 not in (1, 3, 5) or not math.isclose(nu2, 2 * nu):
+        raise ValueError(f"Matern nu must be 0.5, 1.5 or 2.5, got {nu}")
+    return nu2
+
+
+def _check_cpu(*ts: torch.Tensor) -> None:
+    if any(t.device.type != "cpu" for t in ts):
+        raise ValueError("gpis.fused runs on CPU tensors only")
+
+
+def kernel_rows(
+    q: torch.Tensor, xt: torch.Tensor, nu: float, outputscale: float = 1.0, threads: int = 1
+) -> torch.Tensor:
+    """Float64 kernel rows ``out[i, j] = s2 k_u(|q_i - x_j|)`` (m, N) on the CPU, from
+    coordinate-wise differences in one compiled pass. With q the training points themselves it
+    is the Gram matrix: exactly symmetric, exactly ``s2`` on the diagonal.
+
+    Args:
+        q: (m, 3) float64 scaled query coordinates.
+        xt: (3, N) float64 scaled training coordinates.
+        nu: 0.5, 1.5 or 2.5.
+        outputscale: s2.
+        threads: rows are split across this many threads (blocks of at least 64 rows).
+
+    Raises RuntimeError if the compiled kernel is not :func:`available`.
+    """
+    lib = _load()
+    if lib is None:
+        raise RuntimeError(f"gpis.fused is not available: {unavailable_reason()}")
+    nu2 = _check_nu(nu)
+    if q.dtype != torch.float64 or xt.dtype != torch.float64:
+        raise ValueError(f"kernel_rows takes float64 q and xt, got {q.dtype} and {xt.dtype}")
+    _check_cpu(q, xt)
+    if q.ndim != 2 or q.shape[1] != 3 or xt.ndim != 2 or xt.shape[0] != 3:
+        raise ValueError(f"expected q (m, 3) and xt (3, N); got {tuple(q.shape)}, {tuple(xt.shape)}")
+    if not (math.isfinite(outputscale) and outputscale > 0):
+        raise ValueError(f"outputscale must be finite and > 0, got {outputscale}")
+    return _call_rows(lib, q.contiguous(), xt.contiguous(), nu2, float(outputscale), max(1, threads))
+
+
 def kernel_sums(
     q: torch.Tensor, xt: torch.Tensor, w: torch.Tensor, nu: float, threads: int = 1
 ) -> torch.Tensor:
@@ -168,16 +263,13 @@ def kernel_sums(
     lib = _load()
     if lib is None:
         raise RuntimeError(f"gpis.fused is not available: {unavailable_reason()}")
-    nu2 = round(2 * nu)
-    if nu2 not in (1, 3, 5) or not math.isclose(nu2, 2 * nu):
-        raise ValueError(f"Matern nu must be 0.5, 1.5 or 2.5, got {nu}")
+    nu2 = _check_nu(nu)
     dtypes = {q.dtype, xt.dtype, w.dtype}
     if len(dtypes) != 1 or q.dtype not in (torch.float32, torch.float64):
         raise ValueError(
             f"q, xt and w must share one dtype, float32 or float64; got {sorted(map(str, dtypes))}"
         )
-    if q.device.type != "cpu" or xt.device.type != "cpu" or w.device.type != "cpu":
-        raise ValueError("gpis.fused runs on CPU tensors only")
+    _check_cpu(q, xt, w)
     if (
         q.ndim != 2
         or q.shape[1] != 3

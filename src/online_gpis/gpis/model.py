@@ -133,6 +133,12 @@ class GPISConfig:
     #: arithmetic, so the same error bound) when it is available; False, or no compiler: torch's
     #: eager chunks. Threads: chunk_threads, or torch's setting when 0
     fused_kernels: bool = True
+    #: how float64 kernel matrices are built: the Gram matrix K of each factorisation and the
+    #: kernel rows of the speed paths' exact variance solves. "matmul": torch, from the matmul
+    #: form of the squared distances (errors ~1e-16 |x - c|^2 / l^2 in a^2, ~3e-8 in k at
+    #: neighbouring points for nu 0.5); "compiled": coordinate-wise differences in one compiled
+    #: pass (gpis/fused.py; ~1e-16 in k, ~2.6x faster; CPU, else "matmul"). The rope uses it
+    kernel_rows: Literal["matmul", "compiled"] = "matmul"
     #: refit on a random subset of this many training points (0: all points, the exact gradient);
     #: a fresh subset each fit(), from a generator seeded with fit_seed
     fit_subset: int = 0
@@ -178,6 +184,10 @@ class GPISConfig:
         check(
             isinstance(self.fused_kernels, bool),
             f"fused_kernels must be true or false, got {self.fused_kernels!r}",
+        )
+        check(
+            self.kernel_rows in ("matmul", "compiled"),
+            f"kernel_rows must be 'matmul' or 'compiled', got {self.kernel_rows!r}",
         )
         check(self.fit_subset >= 0, f"fit_subset must be >= 0, got {self.fit_subset}")
 
@@ -489,8 +499,14 @@ class GPIS:
         # distances lose nothing far from the origin)
         xc = x - x.mean(0)
         scale = math.sqrt(2.0 * self.cfg.nu) / self.lengthscale
-        k, _ = matern_unit(aug_query(xc, scale) @ aug_train(xc, scale).T, self.cfg.nu)
-        k.mul_(self.outputscale).diagonal().add_(self.noise)
+        if self._compiled_rows(x):
+            xs = xc * scale
+            k = fused.kernel_rows(xs, xs.T.contiguous(), self.cfg.nu, self.outputscale,
+                                  self._fused_threads())
+        else:
+            k, _ = matern_unit(aug_query(xc, scale) @ aug_train(xc, scale).T, self.cfg.nu)
+            k.mul_(self.outputscale)
+        k.diagonal().add_(self.noise)
         chol, info = torch.linalg.cholesky_ex(k)
         diag = self.noise
         if int(info) != 0:
@@ -613,6 +629,10 @@ class GPIS:
         """Whether this query's mean sums run in the compiled loop (gpis/fused.py)."""
         return self.cfg.fused_kernels and q.device.type == "cpu" and fused.available()
 
+    def _compiled_rows(self, x: torch.Tensor) -> bool:
+        """Whether float64 kernel matrices at x's device are built by gpis/fused.py (cfg.kernel_rows)."""
+        return self.cfg.kernel_rows == "compiled" and x.device.type == "cpu" and fused.available()
+
     def _fused_threads(self) -> int:
         return self.cfg.chunk_threads or torch.get_num_threads()
 
@@ -733,10 +753,17 @@ class GPIS:
         """Batches (lo, hi, k_u) of float64 unit kernel rows (b, N) of the queries q (m, 3)."""
         n = cache.x.shape[0]
         step = max(256, self.cfg.recheck_elems // n)
+        compiled = self._compiled_rows(q)
+        if compiled and cache.x64t is None:
+            cache.x64t = ((cache.x - cache.centre) * cache.scale).T.contiguous()
         for lo in range(0, q.shape[0], step):
             hi = min(lo + step, q.shape[0])
-            a2 = aug_query(q[lo:hi] - cache.centre, cache.scale) @ cache.x_aug.T
-            ku, _ = matern_unit(a2, self.cfg.nu)
+            if compiled:
+                qs = (q[lo:hi] - cache.centre) * cache.scale
+                ku = fused.kernel_rows(qs, cache.x64t, self.cfg.nu, 1.0, self._fused_threads())
+            else:
+                a2 = aug_query(q[lo:hi] - cache.centre, cache.scale) @ cache.x_aug.T
+                ku, _ = matern_unit(a2, self.cfg.nu)
             yield lo, hi, ku
 
     def _mean64(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:

@@ -100,6 +100,7 @@ def rope_gpis_config() -> GPISConfig:
         # rope-scale speed (docs/gpis.md): decisions (J_c's set, O) stay exact; the refit's
         # gradient comes from a random 750-point subset (an approximation of the steering only)
         mean_precision="float32", screen="bounds", local_points=64, fit_subset=750,
+        kernel_rows="compiled",
     )
 
 
