@@ -300,9 +300,15 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     ratio = float(rel[~f64].max()) if (~f64).any() else 0.0
     print(f"  hyperparameters: lengthscale {pre.lengthscale:.4f}, outputscale {pre.outputscale:.3f}, "
           f"noise {pre.noise:.2e}")
+    if o_r.shape != o_n.shape:
+        o_text = f"False (|O| {o_r.shape[0]} and {o_n.shape[0]})"
+    else:
+        dg = (og_n - og_r).norm(dim=-1) / og_r.norm(dim=-1).clamp_min(1e-300)
+        rel_g = float(dg.max()) if len(o_r) else 0.0
+        o_text = (f"{torch.equal(o_r, o_n)} (|O| = {o_r.shape[0]}), its gradients "
+                  + ("bit-identical" if torch.equal(og_r, og_n) else f"within {rel_g:.1e} (relative)"))
     print(f"  J_c set (mu + Z sigma <= 0) identical to the exact float64 screen: {same_jc} "
-          f"({int((pr.upper <= 0).sum())} of {pr.upper.numel()} points); O identical: "
-          f"{torch.equal(o_r, o_n) and torch.equal(og_r, og_n)} (|O| = {o_r.shape[0]})")
+          f"({int((pr.upper <= 0).sum())} of {pr.upper.numel()} points); O identical: {o_text}")
     print(f"  float64 mean on {float(f64.double().mean()) * 100:.1f} % of M (every point with mu <= 0 "
           f"and the band its float32 bound leaves), max error there {err64:.1e}; float32 elsewhere: "
           f"max bound {float(pn.mean_err.max()):.2f}, max error / bound {ratio:.1e}")
