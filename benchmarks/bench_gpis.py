@@ -201,6 +201,42 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
+def _timer(fn, label: str, acc: dict[str, float]):
+    """``fn`` that adds its wall time to ``acc[label]``."""
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        out = fn(*a, **k)
+        acc[label] += time.perf_counter() - t0
+        return out
+
+    return timed
+
+
+def _query_parts(g: GPIS, q: torch.Tensor, repeat: int) -> dict[str, float]:
+    """Seconds of one screened query (the best of ``repeat``) in the tiered path's parts: the
+    float32 mean pass, the float64 mean rechecks, the local variances, the exact variance rows
+    (instance-level timers around GPIS's own methods), and the rest."""
+    names = {"_residual32": "float32 mean", "_mean64": "float64 rechecks",
+             "_local_var": "local variance", "_exact_var_rows": "exact variance"}
+    best: dict[str, float] = {}
+    for _ in range(repeat):
+        acc = dict.fromkeys(names.values(), 0.0)
+        for meth, label in names.items():
+            setattr(g, meth, _timer(getattr(g, meth), label, acc))
+        try:
+            t0 = time.perf_counter()
+            g.posterior(q, var="screen")
+            total = time.perf_counter() - t0
+        finally:
+            for meth in names:
+                delattr(g, meth)
+        acc["the rest"] = total - sum(acc.values())
+        if not best or total < sum(best.values()):
+            best = acc
+    return best
+
+
 def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     import sys
     from pathlib import Path
@@ -271,6 +307,16 @@ def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
     print(f"  {'':24s}" + "".join(f"{c:>22s}" for c in cols))
     for name, r in rows.items():
         print(f"  {name:24s}" + "".join(f"{r[c] * 1e3:19.0f} ms" for c in cols))
+    # the split of "after": the update's refactor alone, and the screened query's four parts
+    for th in threads:
+        torch.set_num_threads(th)
+        g = models["after"]
+        fac = _best(g.factorize, repeat)
+        upd = rows[f"after, {th} thread(s)"]["update"]
+        parts = _query_parts(g, roll, repeat)
+        print(f"  after, {th} thread(s): update = refactor (K + Cholesky + alpha) {fac * 1e3:.0f} ms + "
+              f"add and 3 Adam steps on {g.cfg.fit_subset} points {max(upd - fac, 0) * 1e3:.0f} ms; "
+              "screened query = " + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in parts.items()))
     for th in threads:
         a = rows[f"after, {th} thread(s)"]
         for ref in ("before", "eager", "matmul rows"):
