@@ -1,17 +1,19 @@
 """Two variants of one (task, method) on the same seeds, side by side: what a change costs.
 
-    python scripts/paired_seeds.py results/rope10 results/rope_tracked --task rope --method gpis
+    python scripts/paired_seeds.py results/rope10 results/rope_tracked --task rope --method gpis \
+        --variant-a state=true
 
-Reads the finished trials of both sources (results folders or trials.csv files), keeps the seeds
-both have, and prints per seed the outcome and steps of each, then the success counts and, over
-the seeds where both succeeded, the mean step difference (B - A) with a 95 % t-interval.
+Reads the finished trials of both sources (results folders or trials.csv files) of one variant
+each (``--variant-a`` / ``--variant-b``, the bracketed labels of Table I; default: the defaults),
+keeps the seeds both have, and prints per seed the outcome and steps of each, then the success
+counts and, over the seeds where both succeeded, the mean step difference (B - A) with a 95 % t-interval.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from online_gpis.experiments.table import gather, t_interval
+from online_gpis.experiments.table import gather, row_variant, t_interval
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -20,13 +22,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("b", help="results folder or trials.csv (variant B)")
     p.add_argument("--task", required=True)
     p.add_argument("--method", required=True)
+    p.add_argument("--variant-a", default="",
+                   help="the variant label of A's rows, as Table I prints it in brackets (e.g. "
+                        "'state=true'; default: the task's and method's defaults)")
+    p.add_argument("--variant-b", default="", help="the same for B")
     args = p.parse_args(argv)
 
-    def pick(src: str) -> dict[int, dict]:
-        rows = [r for r in gather([src]) if r["task"] == args.task and r["method"] == args.method]
-        return {int(r["seed"]): r for r in rows if r.get("status", "ok") == "ok"}
+    def pick(src: str, variant: str) -> dict[int, dict]:
+        rows = [r for r in gather([src]) if r["task"] == args.task and r["method"] == args.method
+                and row_variant(r) == variant and r.get("status", "ok") == "ok"]
+        found = {row_variant(r) for r in gather([src])
+                 if r["task"] == args.task and r["method"] == args.method}
+        if not rows:
+            raise SystemExit(f"{src}: no finished {args.task}/{args.method} trial with variant "
+                             f"{variant!r}; variants there: {sorted(found)}")
+        return {int(r["seed"]): r for r in rows}
 
-    a, b = pick(args.a), pick(args.b)
+    a, b = pick(args.a, args.variant_a), pick(args.b, args.variant_b)
     seeds = sorted(set(a) & set(b))
     if not seeds:
         raise SystemExit(f"no seed of {args.task}/{args.method} is finished in both sources")

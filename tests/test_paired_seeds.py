@@ -1,0 +1,42 @@
+"""scripts/paired_seeds.py pairs one variant of each source, never a mix of them."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+_SPEC = importlib.util.spec_from_file_location(
+    "paired_seeds", Path(__file__).resolve().parents[1] / "scripts" / "paired_seeds.py"
+)
+paired = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(paired)
+
+
+def _csv(path: Path, rows: list[tuple[int, bool, int, str]]) -> Path:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["key", "task", "method", "seed", "status", "success", "steps", "overrides"])
+        for seed, ok, steps, ov in rows:
+            w.writerow([f"peg-t/gpis/{seed}/{ov}", "peg-t", "gpis", seed, "ok", ok, steps, ov])
+    return path
+
+
+def test_each_source_gives_the_rows_of_its_variant(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    # one file with two variants of the same seeds: the default and gpis.zeta=0.9
+    src = _csv(tmp_path / "t.csv", [(s, True, 100 + s, "[]") for s in range(3)]
+               + [(s, s != 1, 200 + s, '["gpis.zeta=0.9"]') for s in range(3)])
+    assert paired.main([str(src), str(src), "--task", "peg-t", "--method", "gpis",
+                        "--variant-b", "gpis.zeta=0.9"]) == 0
+    out = capsys.readouterr().out
+    assert "| 0 | success in 100 | success in 200 |" in out
+    assert "| 1 | success in 101 | failure in 201 |" in out
+    assert "success: A 3/3, B 2/3" in out and "B - A +100.0" in out
+
+
+def test_an_unknown_variant_names_the_ones_there(tmp_path: Path) -> None:
+    src = _csv(tmp_path / "t.csv", [(0, True, 100, "[]")])
+    with pytest.raises(SystemExit, match=r"variants there: \[''\]"):
+        paired.main([str(src), str(src), "--task", "peg-t", "--method", "gpis", "--variant-a", "x"])
