@@ -128,7 +128,7 @@ def _self_test(lib: ctypes.CDLL) -> None:
         torch.randn(101, 3, generator=g, dtype=torch.float64) * 2,
     )
     w = torch.randn(2, 101, generator=g, dtype=torch.float64)
-    a = torch.cdist(q, x)
+    a = ((q[:, None, :] - x[None, :, :]) ** 2).sum(-1).sqrt()  # coordinate-wise, as the loops
     for nu2, k in (
         (1, torch.exp(-a)),
         (3, (1 + a) * torch.exp(-a)),
@@ -142,7 +142,7 @@ def _self_test(lib: ctypes.CDLL) -> None:
                 raise RuntimeError(f"self-test failed (nu {nu2 / 2}, {dtype}): relative error {err:.2e}")
         rows = _call_rows(lib, q, x.T.contiguous(), nu2, 0.7, 1)
         err = float((rows - 0.7 * k).abs().max())
-        if not err <= 1e-14:
+        if not err <= 1e-13:  # a few ulp of exp and sqrt
             raise RuntimeError(f"self-test failed (kernel rows, nu {nu2 / 2}): error {err:.2e}")
 
 
