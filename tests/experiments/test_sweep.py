@@ -486,3 +486,15 @@ def test_damaged_sweep_json_is_named(tmp_path: Path) -> None:
     (tmp_path / SWEEP_JSON).write_text('{"trials": [')
     with pytest.raises(ConfigError, match=f"{tmp_path / SWEEP_JSON} is damaged"):
         run_sweep([TrialSpec("a", "m", 0)], tmp_path, trial_fn=counting_trial, progress=False)
+
+
+def test_recorded_command_names_the_program_relative_to_the_working_folder(tmp_path) -> None:
+    from online_gpis.experiments.sweep import _command
+
+    inside = str(tmp_path / ".venv" / "bin" / "online-gpis")
+    assert _command([inside, "sweep", "--trials", "3"], str(tmp_path)) == [
+        os.path.join(".venv", "bin", "online-gpis"), "sweep", "--trials", "3"]
+    # a program outside the working folder, or given relative, is kept as it was
+    assert _command(["/usr/bin/online-gpis", "sweep"], str(tmp_path))[0] == "/usr/bin/online-gpis"
+    assert _command(["online-gpis", "run"], str(tmp_path)) == ["online-gpis", "run"]
+    assert _command([], str(tmp_path)) == []

@@ -403,6 +403,20 @@ def _sweep_lock(out: Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def _command(argv: list[str], cwd: str) -> list[str]:
+    """The command line as recorded in sweep.json: a program path under ``cwd`` (the console
+    script of a project's virtual environment) relative to it, so that the record names no path
+    of this machine's beyond ``cwd`` itself."""
+    if not argv:
+        return []
+    prog = argv[0]
+    with contextlib.suppress(ValueError):
+        rel = os.path.relpath(prog, cwd) if os.path.isabs(prog) else prog
+        if not rel.startswith(".."):
+            prog = rel
+    return [prog, *argv[1:]]
+
+
 def git_sha() -> str | None:
     here = Path(__file__).resolve().parent
     try:
@@ -556,7 +570,7 @@ def run_sweep(
             "id": uuid.uuid4().hex,
             "started_at": _now(),
             "finished_at": None,
-            "command": list(sys.argv),
+            "command": _command(sys.argv, os.getcwd()),
             "cwd": os.getcwd(),
             "host": socket.gethostname(),
             "trial_fn": _describe_fn(trial_fn),
