@@ -29,10 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     def pick(src: str, variant: str) -> dict[int, dict]:
-        rows = [r for r in gather([src]) if r["task"] == args.task and r["method"] == args.method
-                and row_variant(r) == variant and r.get("status", "ok") == "ok"]
-        found = {row_variant(r) for r in gather([src])
-                 if r["task"] == args.task and r["method"] == args.method}
+        mine = [r for r in gather([src]) if r["task"] == args.task and r["method"] == args.method]
+        rows = [r for r in mine if row_variant(r) == variant and r.get("status", "ok") == "ok"]
+        found = {row_variant(r) for r in mine}
         if not rows:
             raise SystemExit(f"{src}: no finished {args.task}/{args.method} trial with variant "
                              f"{variant!r}; variants there: {sorted(found)}")

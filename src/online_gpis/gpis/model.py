@@ -749,18 +749,23 @@ class GPIS:
         eps.add_(2.0 * 5.3 * _U32 * cache.alpha_l1)
         return res, eps
 
+    @staticmethod
+    def _x64t(cache: _Cache) -> torch.Tensor:
+        """(3, N) float64 scaled, centred training coordinates of the compiled loops (made once)."""
+        if cache.x64t is None:
+            cache.x64t = ((cache.x - cache.centre) * cache.scale).T.contiguous()
+        return cache.x64t
+
     def _rows64(self, q: torch.Tensor, cache: _Cache):
         """Batches (lo, hi, k_u) of float64 unit kernel rows (b, N) of the queries q (m, 3)."""
         n = cache.x.shape[0]
         step = max(256, self.cfg.recheck_elems // n)
-        compiled = self._compiled_rows(q)
-        if compiled and cache.x64t is None:
-            cache.x64t = ((cache.x - cache.centre) * cache.scale).T.contiguous()
+        xt = self._x64t(cache) if self._compiled_rows(q) else None
         for lo in range(0, q.shape[0], step):
             hi = min(lo + step, q.shape[0])
-            if compiled:
+            if xt is not None:
                 qs = (q[lo:hi] - cache.centre) * cache.scale
-                ku = fused.kernel_rows(qs, cache.x64t, self.cfg.nu, 1.0, self._fused_threads())
+                ku = fused.kernel_rows(qs, xt, self.cfg.nu, 1.0, self._fused_threads())
             else:
                 a2 = aug_query(q[lo:hi] - cache.centre, cache.scale) @ cache.x_aug.T
                 ku, _ = matern_unit(a2, self.cfg.nu)
@@ -770,11 +775,10 @@ class GPIS:
         """The float64 posterior mean (m,) at q (m, 3), prior included."""
         mean = self.prior(q).to(torch.float64)
         if self._fused(q):
-            if cache.x64t is None:
-                cache.x64t = ((cache.x - cache.centre) * cache.scale).T.contiguous()
             qs = (q - cache.centre) * cache.scale
             w = cache.alpha_s[None]
-            return mean.add_(fused.kernel_sums(qs, cache.x64t, w, self.cfg.nu, self._fused_threads())[:, 0])
+            xt = self._x64t(cache)
+            return mean.add_(fused.kernel_sums(qs, xt, w, self.cfg.nu, self._fused_threads())[:, 0])
         for lo, hi, ku in self._rows64(q, cache):
             mean[lo:hi] += ku @ cache.alpha_s
         return mean
