@@ -154,9 +154,19 @@ def test_kernel_rows_reject_bad_input() -> None:
 
 @needs_fused
 @pytest.mark.parametrize("nu", [0.5, 1.5])
-def test_gpis_compiled_kernel_rows_give_the_same_posterior(nu: float) -> None:
+def test_gpis_compiled_kernel_rows_give_the_same_posterior(
+    nu: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """kernel_rows="compiled" (K and the exact-variance rows from gpis/fused.py) and "matmul"
     give the same posterior to the matmul form's rounding, and the same J_c decisions."""
+    calls: list[int] = []
+    real = fused.kernel_rows
+
+    def counted(q, *a, **k):
+        calls.append(q.shape[0])
+        return real(q, *a, **k)
+
+    monkeypatch.setattr(fused, "kernel_rows", counted)
     g = torch.Generator().manual_seed(6)
     x = torch.rand(400, 3, generator=g, dtype=torch.float64) * 0.3
     y = torch.where(x[:, 2] < 0.1, -0.5, 1.0) + 0.05 * torch.randn(400, generator=g, dtype=torch.float64)
@@ -170,6 +180,8 @@ def test_gpis_compiled_kernel_rows_give_the_same_posterior(nu: float) -> None:
         posts.append(gp.posterior(q, var="screen"))
         exact.append(gp.posterior(q[:2000], var="all"))
     a, b = posts
+    # the compiled setting built K (400 rows) and the exact-variance rows through gpis/fused.py
+    assert 400 in calls and sum(calls) > 400
     assert torch.equal(a.upper <= 0, b.upper <= 0) and (a.upper <= 0).any()
     assert a.var_exact.any() and torch.equal(a.var_exact, b.var_exact)
     both = a.var_exact & b.var_exact
