@@ -6,6 +6,7 @@ import dataclasses
 import math
 from collections import deque
 from dataclasses import replace
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -179,6 +180,61 @@ def test_residual_gp_matches_gpytorch_and_learns_the_error():
     s = gp.sample(xs, us)
     assert s.shape == (40, 3) and s.dtype == torch.float32
     assert s[:, 1].abs().max() < 1e-2  # a dimension f gets right stays at the E scale
+
+
+_STALLED_WINDOW = Path(__file__).parent / "data" / "tampc_stalled_window.npz"
+
+
+def _gp_from_stalled_window() -> ResidualGP:
+    """The error GP of Peg-T seed 3 under ``trap_renorm="exact"`` at step 203, where its fit
+    failed before the fix: 50 transitions of a peg stalled against the bar, with the
+    hyperparameters its previous fit left (one lengthscale ~1e-6, the noise at its floor)."""
+    saved = np.load(_STALLED_WINDOW)
+    window = torch.from_numpy(saved["window"])  # (50, 5 + 2 + 5)
+    gp = ResidualGP(5, 2, 50, 15, 0.1, torch.full((5,), 1e-3), 1e-3)
+    for row in window:
+        gp.add(row[:5], row[5:7], row[7:])
+    gp.steps = 0
+    gp.fit()  # builds the model; no Adam step
+    state = {k[len("param:"):]: torch.from_numpy(saved[k]) for k in saved.files if k.startswith("param:")}
+    gp.model.load_state_dict(state)
+    gp.steps = 15
+    return gp
+
+
+def test_residual_gp_fits_a_stalled_window_past_gpytorchs_cancellation_limit():
+    gp = _gp_from_stalled_window()
+    x = ((torch.stack(list(gp._data))[:, :7] - gp.in_mean) / gp.in_scale).expand(5, -1, -1)
+    kern = gp.model.covar_module
+    z = x / kern.base_kernel.lengthscale.detach()
+    assert float(z.square().sum(-1).max()) > 1e12  # the regime the fallback is for
+    gp.model.train()
+    gp.model.explicit_distances = True
+    with torch.no_grad():
+        covar = gp.model(x).covariance_matrix  # (5, 50, 50)
+    gp.model.explicit_distances = False
+    exact = kern.outputscale.detach()[:, None, None] * torch.exp(
+        -0.5 * (z.unsqueeze(-2) - z.unsqueeze(-3)).square().sum(-1))
+    assert torch.allclose(covar, exact, rtol=0, atol=1e-14)
+    noise = gp.likelihood.noise.detach().reshape(5, 1, 1) * torch.eye(50, dtype=torch.float64)
+    assert bool((torch.linalg.eigvalsh(covar + noise) > 0).all())
+    gp.fit()  # 15 Adam steps on the MLL: raised NotPSDError before the fallback
+    assert gp.explicit_steps >= 1
+    xs = torch.stack(list(gp._data))[:, :5]
+    mean, var = gp.predict(xs, torch.zeros(50, 2, dtype=torch.float64))
+    assert torch.isfinite(mean).all() and torch.isfinite(var).all() and bool((var >= 0).all())
+
+
+def test_residual_gp_fit_keeps_gpytorchs_form_where_it_works():
+    """A fit gpytorch's own covariance gets through takes no explicit step: the recorded TAMPC
+    trials reproduce."""
+    torch.manual_seed(1)
+    gp = ResidualGP(3, 2, 50, 15, 0.1, torch.full((3,), 1e-3), 1e-3)
+    for _ in range(50):
+        gp.add(torch.rand(3) * 0.1, torch.rand(2) * 2 - 1, torch.rand(3) * 1e-3)
+    for _ in range(5):
+        gp.fit()
+    assert gp.explicit_steps == 0 and not gp.model.explicit_distances
 
 
 # ----------------------------------------------------------------------------- mode logic

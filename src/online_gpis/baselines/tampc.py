@@ -36,6 +36,7 @@ from typing import Any, Literal
 import gpytorch
 import torch
 from linear_operator.utils.cholesky import psd_safe_cholesky
+from linear_operator.utils.errors import NotPSDError
 from pytorch_mppi import MPPI
 
 from online_gpis.baselines.bandit import KalmanBandit, convex_arms
@@ -313,8 +314,28 @@ class _BatchRBFGP(gpytorch.models.ExactGP):
             batch_shape=batch,
         )
 
+    #: build the training covariance from explicit differences (set by ResidualGP.fit for a
+    #: step whose MLL failed on gpytorch's form)
+    explicit_distances: bool = False
+
     def forward(self, x: torch.Tensor) -> gpytorch.distributions.MultivariateNormal:
-        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+        """The training prior at x (nx, N, d): gpytorch's RBF, or one from explicit differences.
+
+        gpytorch forms squared distances as |a|^2 + |b|^2 - 2 a.b. When a fit drives a lengthscale
+        to ~1e-6 (a stalled robot: the window's states all but equal), the scaled inputs reach
+        |z|^2 ~ 1e13, that form's rounding (~1e-4 in k) can make K + noise I indefinite, and the
+        MLL's Cholesky fails (seen on Peg-T under ``trap_renorm="exact"``). With
+        ``explicit_distances`` the covariance is built from explicit differences, as
+        :func:`rbf_unit` does at query time.
+        """
+        mean = self.mean_module(x)
+        kern = self.covar_module
+        if not self.explicit_distances:
+            return gpytorch.distributions.MultivariateNormal(mean, kern(x))
+        z = x / kern.base_kernel.lengthscale  # (nx, N, d)
+        d2 = (z.unsqueeze(-2) - z.unsqueeze(-3)).square().sum(-1)  # (nx, N, N)
+        covar = kern.outputscale[:, None, None] * d2.mul(-0.5).exp()
+        return gpytorch.distributions.MultivariateNormal(mean, covar)
 
 
 class ResidualGP:
@@ -356,6 +377,8 @@ class ResidualGP:
         self.model: _BatchRBFGP | None = None
         self.likelihood: gpytorch.likelihoods.GaussianLikelihood | None = None
         self._opt: torch.optim.Optimizer | None = None
+        #: Adam steps whose MLL needed the explicit-difference covariance (gpytorch's failed)
+        self.explicit_steps = 0
 
     def __len__(self) -> int:
         return len(self._data)
@@ -402,7 +425,18 @@ class ResidualGP:
         with torch.enable_grad():
             for _ in range(self.steps):
                 self._opt.zero_grad()
-                loss = -mll(self.model(zn), yn).sum()
+                try:
+                    loss = -mll(self.model(zn), yn).sum()
+                except NotPSDError:
+                    # gpytorch's distance form past its cancellation limit (see _BatchRBFGP):
+                    # this step's loss from explicit differences instead. Only here, so that
+                    # every fit gpytorch's form gets through is unchanged (the recorded trials).
+                    self.explicit_steps += 1
+                    self.model.explicit_distances = True
+                    try:
+                        loss = -mll(self.model(zn), yn).sum()
+                    finally:
+                        self.model.explicit_distances = False
                 loss.backward()
                 self._opt.step()
         self.model.eval()
