@@ -8,7 +8,8 @@ same board) and prints, per method:
 
 - success (with a 95 % Wilson interval) and mean steps given success by the number of walls (1-4),
 - the same by the planner path's detour (planner path / straight line, in three bins),
-- on the boards every listed method has run, how often each method succeeds where another fails.
+- on the boards every listed method has run, how often each method succeeds where another fails,
+  with McNemar's exact p for each pair.
 
 With ``--out PREFIX`` it also writes ``PREFIX_breakdown.md`` (the tables) and
 ``PREFIX_breakdown.png`` (success by wall count, and steps against the planner path length).
@@ -103,7 +104,21 @@ def tables(rows: list[dict[str, Any]]) -> str:
             cells = [str(sum(outcome[a][s] and not outcome[b][s] for s in common)) if a != b else "-"
                      for b in methods]
             out.append(f"| {a} | " + " | ".join(cells) + " |")
+        out += ["", "Each pair's discordant boards, with McNemar's exact two-sided p (a binomial "
+                "test of the split against 1/2):", ""]
+        for i, a in enumerate(methods):
+            for b in methods[i + 1:]:
+                na = sum(outcome[a][s] and not outcome[b][s] for s in common)
+                nb = sum(outcome[b][s] and not outcome[a][s] for s in common)
+                out.append(f"- {a} against {b}: {na} against {nb}, p = {mcnemar_p(na, nb):.3g}")
     return "\n".join(out)
+
+
+def mcnemar_p(n_a: int, n_b: int) -> float:
+    """McNemar's exact two-sided p from the discordant counts (1 when there are none)."""
+    from scipy.stats import binomtest
+
+    return 1.0 if n_a + n_b == 0 else float(binomtest(n_a, n_a + n_b, 0.5).pvalue)
 
 
 def figure(rows: list[dict[str, Any]], path: Path) -> Path:

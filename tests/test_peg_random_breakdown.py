@@ -44,8 +44,15 @@ def test_breakdown_counts_by_wall_count_and_pairs(tmp_path: Path) -> None:
     # paired: gpis succeeds where tampc fails on the three odd seeds, never the other way
     paired = text.split("row succeeds, column fails")[1]
     assert "| gpis | - | 3 |" in paired and "| tampc | 0 | - |" in paired
+    assert "- gpis against tampc: 3 against 0, p = 0.25" in paired  # 2 x (1/2)^3
     png = breakdown.figure(got, tmp_path / "b.png")
     assert png.stat().st_size > 0
+
+
+def test_mcnemar_p_is_the_exact_two_sided_binomial() -> None:
+    assert breakdown.mcnemar_p(0, 0) == 1.0
+    assert breakdown.mcnemar_p(18, 7) == pytest.approx(2 * 726206 / 2**25)  # 2 P(X <= 7), X ~ B(25, 1/2)
+    assert breakdown.mcnemar_p(9, 8) == pytest.approx(1.0)
 
 
 def test_breakdown_refuses_sources_without_peg_random_trials(tmp_path: Path) -> None:
