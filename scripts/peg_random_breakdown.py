@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.stats import binomtest
 
 from online_gpis.experiments.table import gather, row_variant, wilson_interval
 from online_gpis.tasks.peg.random_layout import TASK_ID, generate, path_length
@@ -116,8 +117,6 @@ def tables(rows: list[dict[str, Any]]) -> str:
 
 def mcnemar_p(n_a: int, n_b: int) -> float:
     """McNemar's exact two-sided p from the discordant counts (1 when there are none)."""
-    from scipy.stats import binomtest
-
     return 1.0 if n_a + n_b == 0 else float(binomtest(n_a, n_a + n_b, 0.5).pvalue)
 
 

@@ -185,7 +185,7 @@ def test_residual_gp_matches_gpytorch_and_learns_the_error():
 _STALLED_WINDOW = Path(__file__).parent / "data" / "tampc_stalled_window.npz"
 
 
-def _gp_from_stalled_window() -> ResidualGP:
+def _gp_from_stalled_window() -> tuple[ResidualGP, torch.Tensor]:
     """The error GP of Peg-T seed 3 under ``trap_renorm="exact"`` at step 203, where its fit
     failed before the fix: 50 transitions of a peg stalled against the bar, with the
     hyperparameters its previous fit left (one lengthscale ~1e-6, the noise at its floor)."""
@@ -199,12 +199,12 @@ def _gp_from_stalled_window() -> ResidualGP:
     state = {k[len("param:"):]: torch.from_numpy(saved[k]) for k in saved.files if k.startswith("param:")}
     gp.model.load_state_dict(state)
     gp.steps = 15
-    return gp
+    return gp, window
 
 
 def test_residual_gp_fits_a_stalled_window_past_gpytorchs_cancellation_limit():
-    gp = _gp_from_stalled_window()
-    x = ((torch.stack(list(gp._data))[:, :7] - gp.in_mean) / gp.in_scale).expand(5, -1, -1)
+    gp, window = _gp_from_stalled_window()
+    x = ((window[:, :7] - gp.in_mean) / gp.in_scale).expand(5, -1, -1)
     kern = gp.model.covar_module
     z = x / kern.base_kernel.lengthscale.detach()
     assert float(z.square().sum(-1).max()) > 1e12  # the regime the fallback is for
@@ -220,7 +220,7 @@ def test_residual_gp_fits_a_stalled_window_past_gpytorchs_cancellation_limit():
     assert bool((torch.linalg.eigvalsh(covar + noise) > 0).all())
     gp.fit()  # 15 Adam steps on the MLL: raised NotPSDError before the fallback
     assert gp.explicit_steps >= 1
-    xs = torch.stack(list(gp._data))[:, :5]
+    xs = window[:, :5]
     mean, var = gp.predict(xs, torch.zeros(50, 2, dtype=torch.float64))
     assert torch.isfinite(mean).all() and torch.isfinite(var).all() and bool((var >= 0).all())
 
