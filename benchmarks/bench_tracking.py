@@ -33,10 +33,10 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from online_gpis.config import apply_overrides  # noqa: E402
-from online_gpis.gpis.labels import Frame  # noqa: E402
+from online_gpis.perception import Frame, Sensors  # noqa: E402
 from online_gpis.tasks.rope.checks import ESCAPE_LEGS  # noqa: E402
 from online_gpis.tasks.rope.env import RopeEnv  # noqa: E402
-from online_gpis.tracking.rope_estimator import CDCPDEstimator, RopeTrackingConfig, camera_origin  # noqa: E402
+from online_gpis.tracking.rope_estimator import CDCPDEstimator, RopeTrackingConfig  # noqa: E402
 
 
 def escape_actions(env: RopeEnv) -> Iterator[np.ndarray]:
@@ -97,16 +97,14 @@ def run_episode(env: RopeEnv, cfg: RopeTrackingConfig, seed: int, motion: str) -
     rc = env.config
     est = CDCPDEstimator(rc.n_links, rc.link_length_m, rc.rope_radius_m, cfg)
     obs, info = env.reset(seed=seed)
-    f = env.render_frame()
-    est.reset(obs, Frame(f.depth, f.rope_mask, f.camera), info)
-    origin = camera_origin(env.camera.extrinsics)
+    est.reset(obs, Sensors(env.render_frame(), {"tools": info["grippers"]}))
+    origin = env.camera.origin
     errs, vis, ray_err, tan_err, t_track, t_update, events, contact = [], [], [], [], [], [], [], []
     for u in MOTIONS[motion](env):
         obs, _, _, _, info = env.step(u)
-        f = env.render_frame()
-        frame = Frame(f.depth, f.rope_mask, f.camera)
+        frame = env.render_frame()
         t0 = time.perf_counter()
-        x = est.update(obs, frame, info)
+        x = est.update(Sensors(frame, {"tools": info["grippers"]}))
         t_update.append(time.perf_counter() - t0)
         t_track.append(est.diagnostics["time_s"])
         contact.append(bool(info["in_contact"]))

@@ -49,8 +49,8 @@ def run_seed(seed: int, steps: int, overrides: tuple[str, ...]) -> dict:
     }
     obs, info = env.reset(seed=seed)
     estimator = make_estimator(cfg.estimator, cfg, binding)
-    frame = binding.render(env)
-    est = estimator.reset(obs, frame, info)
+    sensors = binding.sense(info)
+    est = estimator.reset(obs, sensors)
     ctrl = make_controller(cfg, binding)
     x = torch.as_tensor(est, dtype=cfg.mppi.torch_dtype)
     ctrl.reset(x)
@@ -62,8 +62,9 @@ def run_seed(seed: int, steps: int, overrides: tuple[str, ...]) -> dict:
     for _ in range(steps):
         done += 1
         obs, _, terminated, _, info = env.step(u.cpu().numpy().astype(np.float64))
-        frame = binding.render(env)
-        est = estimator.update(obs, frame, info)
+        sensors = binding.sense(info)
+        frame = sensors.frame
+        est = estimator.update(sensors, obs if estimator.reads_true_state else None)
         links = np.asarray(est[: 3 * rc.n_links]).reshape(rc.n_links, 3)
         labs = {k: lab(links, frame) for k, lab in labellers.items()}
         for (v, c), lab in labs.items():

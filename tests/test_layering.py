@@ -55,7 +55,7 @@ def test_resolving_a_config_imports_no_simulator():
 # ====== =========================================================================
 # layer  packages
 # ====== =========================================================================
-# 0      ``config``, ``native``, ``sim_checks``
+# 0      ``config``, ``native``, ``perception``, ``sim_checks``
 # 1      ``gpis``, ``dynamics``, ``tracking``, ``viz``
 # 2      ``control``
 # 3      ``baselines``
@@ -72,7 +72,7 @@ def test_resolving_a_config_imports_no_simulator():
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 LAYERS = {
-    "": 7, "config": 0, "native": 0, "sim_checks": 0,
+    "": 7, "config": 0, "native": 0, "perception": 0, "sim_checks": 0,
     "gpis": 1, "dynamics": 1, "tracking": 1, "viz": 1,
     "control": 2,
     "baselines": 3,

@@ -51,12 +51,14 @@ class Offset(StateEstimator):
 
     name = "toy-offset"
 
-    def reset(self, obs, frame, info):
-        return self.update(obs, frame, info)
+    reads_true_state = True  # a stand-in: a real sensor model reads only ``sensors``
 
-    def update(self, obs, frame, info):
+    def reset(self, x0, sensors):
+        return self.update(sensors, truth=x0)
+
+    def update(self, sensors, truth=None):
         self.diagnostics = {"offset": 1e-3}
-        return np.asarray(obs, dtype=np.float64) + 1e-3
+        return np.asarray(truth, dtype=np.float64) + 1e-3
 
 def make(cfg, binding):
     return Offset()

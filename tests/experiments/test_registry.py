@@ -9,6 +9,7 @@ import pytest
 from online_gpis.config import ConfigError
 from online_gpis.experiments.run import make_config, run_episode
 from online_gpis.methods import METHODS, method_spec
+from online_gpis.perception import Sensors
 from online_gpis.tasks.registry import TASKS, runnable_tasks, task_room
 from online_gpis.tracking import ESTIMATORS, TrueState, make_estimator
 
@@ -71,10 +72,13 @@ def test_voxel_prior_needs_a_camera(tmp_path):
 def test_true_state_estimator_passes_the_state_through():
     est = TrueState()
     obs = np.arange(5.0)
-    assert np.array_equal(est.reset(obs, None, {}), obs)
-    out = est.update(obs, None, {})
+    assert np.array_equal(est.reset(obs, Sensors()), obs)
+    out = est.update(Sensors(), truth=obs)
     out[0] = 99.0
     assert obs[0] == 0.0  # a copy, not a view
+    assert est.reads_true_state
+    with pytest.raises(ValueError, match="needs the simulator's state"):
+        est.update(Sensors())
 
 
 @pytest.mark.parametrize("method", ["gpis", "gpis-no-uncertainty", "mppi", "tampc"])

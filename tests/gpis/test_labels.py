@@ -5,12 +5,12 @@ import pytest
 import torch
 
 from online_gpis.gpis.labels import (
-    Camera,
     VisualLabeller,
     VisualLabels,
     clean_labels,
     dynamics_labels,
 )
+from online_gpis.perception import Camera, Frame
 
 
 def test_dynamics_labels_eq2_eq3():
@@ -107,15 +107,6 @@ def _camera():
     return Camera(k, e, width=100, height=80)
 
 
-def test_projection_by_hand():
-    cam = _camera()
-    u, v, z = cam.project(np.array([[0.0, 0.0, 0.0], [0.2, 0.1, 1.0]]))
-    # first: straight below -> image centre at depth 2
-    np.testing.assert_allclose([u[0], v[0], z[0]], [50, 40, 2])
-    # second: camera coords (0.2, -0.1, 1.0) -> u = 100*0.2+50 = 70, v = -10 + 40 = 30
-    np.testing.assert_allclose([u[1], v[1], z[1]], [70, 30, 1])
-
-
 def test_visibility_and_contact():
     cam = _camera()
     depth = np.full((80, 100), 2.0)  # the floor z = 0 everywhere
@@ -150,27 +141,9 @@ def test_clean_labels():
     assert pts.shape == (5, 3) and y.tolist() == [1.0, 0.0, 0.0, -1.0, -1.0]
 
 
-def test_camera_validation():
+def test_labeller_validation():
     k = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
     e = np.eye(4)
-    with pytest.raises(ValueError, match="3x3"):
-        Camera(np.eye(4), e, 10, 10)
-    with pytest.raises(ValueError, match="fx, fy > 0"):
-        Camera(np.diag([-1.0, 1.0, 1.0]), e, 10, 10)
-    with pytest.raises(ValueError, match=r"\[0,0,1\]"):
-        Camera(np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 1.0, 1.0]]), e, 10, 10)
-    with pytest.raises(ValueError, match="4x4"):
-        Camera(k, np.eye(3), 10, 10)
-    bad = np.eye(4)
-    bad[0, 0] = 2.0
-    with pytest.raises(ValueError, match="rotation"):
-        Camera(k, bad, 10, 10)
-    bad = np.eye(4)
-    bad[3, 0] = 1.0
-    with pytest.raises(ValueError, match="last row"):
-        Camera(k, bad, 10, 10)
-    with pytest.raises(ValueError, match="NaN"):
-        Camera(np.full((3, 3), np.nan), e, 10, 10)
     cam = Camera(k, e, 100, 80)
     with pytest.raises(ValueError, match="depth image shape"):
         VisualLabeller(cam, np.ones((10, 10)), np.zeros((1, 3)), 0.01)
@@ -180,16 +153,7 @@ def test_camera_validation():
         VisualLabeller(cam, np.ones((80, 100)), np.zeros((1, 3)), 0.0)
 
 
-def test_unproject_inverts_project():
-    cam = _camera()
-    p = np.array([[0.1, -0.2, 0.3], [-0.4, 0.25, 1.2], [0.0, 0.0, 0.0]])
-    u, v, z = cam.project(p)
-    np.testing.assert_allclose(cam.unproject(u, v, z), p, atol=1e-12)
-
-
 def test_visibility_is_the_papers_scene_test_and_frame_is_an_option():
-    from online_gpis.gpis.labels import Frame
-
     cam = _camera()
     depth = np.full((80, 100), 2.0)  # D: the floor
     pts = np.array([[0.2, 0.1, 1.0], [-0.2, -0.1, 1.0]])  # both in front of D

@@ -153,6 +153,7 @@ def test_model_none_is_exact_and_draws_nothing() -> None:
 
 
 def test_the_tracker_keeps_its_last_estimate_on_a_lost_frame() -> None:
+    from online_gpis.perception import Sensors
     from online_gpis.tracking.rope_estimator import CDCPDEstimator
 
     n, ll = 25, 0.04
@@ -160,10 +161,9 @@ def test_the_tracker_keeps_its_last_estimate_on_a_lost_frame() -> None:
     tools = np.array([[0.75, 0.5, 0.7], [0.75, 0.5 - n * ll, 0.7]])
     obs = np.concatenate([links.ravel(), tools.ravel()])
     est = CDCPDEstimator(n, ll, 0.01)
-    first = est.reset(obs, None, {"grippers": tools})
-    moved = obs + 0.05  # the world moves 5 cm; a lost frame shows nothing of it
+    first = est.reset(obs, Sensors(None, {"tools": tools}))
     for k in range(1, 4):
-        again = est.update(moved, None, {"grippers": tools})
+        again = est.update(Sensors(None, {"tools": tools}))  # a lost frame: no points
         # the last estimate, up to the constraint step's projection (< 0.1 mm)
         np.testing.assert_allclose(again, first, atol=1e-4)
         assert est.diagnostics["event"] == "empty" and est.diagnostics["n_empty"] == k

@@ -158,8 +158,8 @@ def test_barrier_hides_the_arm_top_not_the_rope(env):
         assert (with_b[seen] != gid).mean() > 0.99, name
     rope_alone = np.isin(env.render_depth_and_segmentation((s.GROUP_ROPE,))[1], env.ids.link_geoms)
     frame = env.render_frame()
-    assert frame.depth.shape == frame.rope_mask.shape == (240, 320)
-    assert (frame.rope_mask & rope_alone).sum() / rope_alone.sum() > 0.8  # the right arm hides a bit
+    assert frame.depth.shape == frame.mask.shape == (240, 320)
+    assert (frame.mask & rope_alone).sum() / rope_alone.sum() > 0.8  # the right arm hides a bit
     no_robot = env.render_depth_and_segmentation(
         (s.GROUP_STATIC, s.GROUP_ROPE, s.GROUP_BARRIER, s.GROUP_ARM_TOP))[1]
     # without the robot only the hook covers the rope: its lower tip (visible, in front of the

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from online_gpis.config import ConfigError
-from online_gpis.gpis.labels import Camera, Frame
+from online_gpis.perception import Camera, Frame, Sensors
 from online_gpis.tracking.cdcpd import (
     CDCPDConfig,
     CDCPDTracker,
@@ -324,13 +324,13 @@ def test_estimator_is_registered_and_tracks_from_frames():
     truth0 = u_shape()
     grip0 = truth0[[0, -1]] + np.array([[0.0, 0.0, 0.02], [0.0, 0.0, 0.02]])
     obs0 = np.concatenate([truth0.ravel(), grip0.ravel()])
-    x = est.reset(obs0, render(cam, truth0), {"grippers": grip0})
+    x = est.reset(obs0, Sensors(render(cam, truth0), {"tools": grip0}))
     np.testing.assert_allclose(x, obs0)
     truth = truth0 + np.array([0.0, 0.02, 0.02])
     grip = grip0 + np.array([0.0, 0.02, 0.02])
-    bogus = np.full(3 * M + 6, np.nan)  # the true state is not read after reset
+    assert not est.reads_true_state  # after reset it reads the sensors only
     for _ in range(2):
-        x = est.update(bogus, render(cam, truth), {"grippers": grip})
+        x = est.update(Sensors(render(cam, truth), {"tools": grip}))
     assert x.shape == (3 * M + 6,)
     np.testing.assert_allclose(x[3 * M:], grip.ravel())
     e = errors(x[: 3 * M].reshape(M, 3), truth)
@@ -340,7 +340,7 @@ def test_estimator_is_registered_and_tracks_from_frames():
     assert all(np.isscalar(v) for v in d.values())
     # an empty frame: kept, counted, and the ends follow the grippers
     empty = Frame(np.full((240, 320), np.inf), np.zeros((240, 320), bool), cam)
-    x2 = est.update(bogus, empty, {"grippers": grip + 0.01})
+    x2 = est.update(Sensors(empty, {"tools": grip + 0.01}))
     assert est.diagnostics["event"] == "empty" and est.diagnostics["n_empty"] == 1
     np.testing.assert_allclose(x2[3 * M:], (grip + 0.01).ravel())
     assert np.isfinite(x2).all()
@@ -356,9 +356,9 @@ def test_surface_offset_removes_the_depth_bias():
         cfg = RopeTrackingConfig(tracker=CDCPDConfig(surface_offset_ratio=ratio), pin_radius_m=0.0)
         est = CDCPDEstimator(M, LINK, 0.01, cfg)
         obs = np.concatenate([truth.ravel(), grip.ravel()])
-        est.reset(obs, None, {"grippers": grip})
+        est.reset(obs, Sensors(None, {"tools": grip}))
         for _ in range(3):
-            x = est.update(obs, render(cam, truth), {"grippers": grip})
+            x = est.update(Sensors(render(cam, truth), {"tools": grip}))
         bias[ratio] = (x[: 3 * M].reshape(M, 3) - truth)[3:-3, 0].mean()  # camera looks along +x
     assert bias[0.0] < -0.003  # in front of the centre line
     assert abs(bias[np.pi / 4]) < 0.5 * abs(bias[0.0])
@@ -406,15 +406,14 @@ def test_tracks_the_rope_env_for_a_scripted_lift():
         est = make_cdcpd_estimator(SimpleNamespace(cdcpd=RopeTrackingConfig()), SimpleNamespace(env=env))
         obs, info = env.reset(seed=0)
 
-        def frame() -> Frame:
-            f = env.render_frame()
-            return Frame(f.depth, f.rope_mask, f.camera)
+        def sense(info: dict) -> Sensors:
+            return Sensors(env.render_frame(), {"tools": info["grippers"]})
 
-        est.reset(obs, frame(), info)
+        est.reset(obs, sense(info))
         errs = []
         for _ in range(20):
             obs, _, _, _, info = env.step(np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.01]))
-            x = est.update(obs, frame(), info)
+            x = est.update(sense(info))
             errs.append(errors(x[: 3 * rc.n_links].reshape(-1, 3), env.link_positions()))
         errs = np.array(errs)
         assert est.diagnostics["n_fail"] == 0 and est.diagnostics["n_empty"] == 0

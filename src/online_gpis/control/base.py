@@ -10,7 +10,7 @@ The experiment loop drives any controller the same way::
         u = ctrl.command(x_next)       # plan from the new state, one MPPI step executed
         x = x_next
 
-``frame`` is the task's camera frame of the new state (``online_gpis.gpis.labels.Frame``), or
+``frame`` is the task's camera frame of the new state (``online_gpis.perception.Frame``), or
 ``None`` for a task without a camera. States are 1-d tensors of size ``nx`` and controls of size
 ``nu`` (float, any device the controller was built on). ``diagnostics`` holds plain floats about
 the last call (cost terms, timings, mode), which the loop writes to the per-step records.
@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 if TYPE_CHECKING:
-    from online_gpis.gpis.labels import Frame
+    from online_gpis.perception import Frame
 
 
 class Controller(abc.ABC):

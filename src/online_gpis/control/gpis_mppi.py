@@ -33,9 +33,10 @@ from online_gpis.control.costs import (
     obstacle_cost,
 )
 from online_gpis.control.mppi import MPPIConfig, make_mppi
-from online_gpis.gpis.labels import Frame, VisualLabeller, clean_labels, dynamics_labels
+from online_gpis.gpis.labels import VisualLabeller, clean_labels, dynamics_labels
 from online_gpis.gpis.model import GPIS
 from online_gpis.gpis.prior import VoxelGridPrior
+from online_gpis.perception import Frame
 
 
 @dataclass(frozen=True)

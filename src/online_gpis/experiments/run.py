@@ -377,8 +377,9 @@ def run_episode(
 ) -> dict[str, Any]:
     """Run one episode; write the run folder if ``out_dir`` is given. Returns the summary.
 
-    Per step: the env steps, the task renders its camera frame (tasks with a camera), the state
-    estimator turns (true state, frame, info) into the controller's estimate, the controller
+    Per step: the env steps, the task senses (its camera frame and the robot's proprioception,
+    :meth:`TaskBinding.sense`), the state estimator turns that (and, in the ground-truth mode
+    only, the true state) into the controller's estimate, the controller
     learns from the transition of estimates (``observe``) and plans the next control. A
     non-finite action, state or estimate, or a simulator that reports instability (MuJoCo's
     warnings), ends the episode with :class:`~online_gpis.sim_checks.UnstableSimulation`.
@@ -446,10 +447,6 @@ def _starting(fn: Any) -> Any:
         raise ConfigError(f"cannot start: {type(e).__name__}: {e}") from e
 
 
-def _frame(binding: TaskBinding) -> Any:
-    return binding.render(binding.env) if binding.render is not None else None
-
-
 def _run_bound(
     cfg: RunConfig,
     binding: TaskBinding,
@@ -469,8 +466,9 @@ def _run_bound(
             physics.check(0)  # unstable already while the env settled
         goals = binding.goals()
         estimator = make_estimator(cfg.estimator, cfg, binding)
-        frame = _frame(binding)
-        est = estimator.reset(obs, frame, info)
+        sensors = binding.sense(info)
+        frame = sensors.frame
+        est = estimator.reset(obs, sensors)
         ctrl = make_controller(cfg, binding)
         x = torch.as_tensor(est, dtype=cfg.mppi.torch_dtype)
         ctrl.reset(x)
@@ -513,10 +511,11 @@ def _run_bound(
             if physics is not None:
                 physics.check(steps)
             t_r = time.perf_counter()
-            frame = _frame(binding)
+            sensors = binding.sense(info)
+            frame = sensors.frame
             t_r = time.perf_counter() - t_r
             t_e = time.perf_counter()
-            est = estimator.update(obs, frame, info)
+            est = estimator.update(sensors, obs if estimator.reads_true_state else None)
             t_e = time.perf_counter() - t_e
             check_finite("the state estimate", est, steps)
             x_next = torch.as_tensor(est, dtype=dtype)

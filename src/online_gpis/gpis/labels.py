@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from online_gpis.gpis.data import check_point_cloud
+from online_gpis.perception import Camera, Frame
 
 
 @dataclass(frozen=True)
@@ -131,103 +132,7 @@ def dynamics_labels(
 
 
 # ----------------------------------------------------------------------------- visual labels
-
-
-@dataclass(frozen=True)
-class Camera:
-    """A pinhole camera.
-
-    Attributes:
-        intrinsics: (3, 3) matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] in pixels.
-        extrinsics: (4, 4) world-to-camera transform [R t; 0 1]; camera looks along +z, image u
-            to the right (+x), v down (+y).
-        width, height: image size in pixels.
-    """
-
-    intrinsics: np.ndarray
-    extrinsics: np.ndarray
-    width: int
-    height: int
-
-    def __post_init__(self) -> None:
-        k = np.asarray(self.intrinsics, dtype=np.float64)
-        e = np.asarray(self.extrinsics, dtype=np.float64)
-        if k.shape != (3, 3):
-            raise ValueError(f"camera intrinsics must be 3x3, got shape {k.shape}")
-        if not np.isfinite(k).all():
-            raise ValueError("camera intrinsics contain NaN or infinite values")
-        if k[0, 0] <= 0 or k[1, 1] <= 0:
-            raise ValueError(f"camera intrinsics need fx, fy > 0, got fx={k[0, 0]}, fy={k[1, 1]}")
-        if not np.allclose(k[2], [0.0, 0.0, 1.0]) or k[1, 0] != 0:
-            raise ValueError(f"camera intrinsics must have rows [.,.,.],[0,.,.],[0,0,1]; got\n{k}")
-        if e.shape != (4, 4):
-            raise ValueError(f"camera extrinsics must be 4x4, got shape {e.shape}")
-        if not np.isfinite(e).all():
-            raise ValueError("camera extrinsics contain NaN or infinite values")
-        if not np.allclose(e[3], [0.0, 0.0, 0.0, 1.0]):
-            raise ValueError(f"camera extrinsics last row must be [0, 0, 0, 1], got {e[3]}")
-        r = e[:3, :3]
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or not np.isclose(
-            np.linalg.det(r), 1.0, atol=1e-6
-        ):
-            raise ValueError("camera extrinsics rotation is not a proper rotation (R R^T != I)")
-        if int(self.width) < 1 or int(self.height) < 1:
-            raise ValueError(f"camera image size must be positive, got {self.width}x{self.height}")
-        object.__setattr__(self, "intrinsics", k)
-        object.__setattr__(self, "extrinsics", e)
-
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Project world points (n, 3) -> pixel columns u (n,), rows v (n,), depths z (n,)."""
-        p = np.asarray(points, dtype=np.float64)
-        pc = p @ self.extrinsics[:3, :3].T + self.extrinsics[:3, 3]
-        z = pc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uvw = pc @ self.intrinsics.T
-            u = uvw[:, 0] / z
-            v = uvw[:, 1] / z
-        return u, v, z
-
-    def unproject(self, u: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Pixel coordinates u (n,), v (n,) (continuous, pixel centres at +0.5) and depths z (n,)
-        -> world points (n, 3); the inverse of :meth:`project`."""
-        u, v, z = (np.asarray(a, dtype=np.float64).reshape(-1) for a in (u, v, z))
-        k = self.intrinsics
-        y = (v - k[1, 2]) / k[1, 1]
-        x = (u - k[0, 2] - k[0, 1] * y) / k[0, 0]
-        pc = np.stack([x * z, y * z, z], -1)  # camera frame
-        r, t = self.extrinsics[:3, :3], self.extrinsics[:3, 3]
-        return (pc - t) @ r  # R^T (pc - t)
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One camera frame of the current scene (robot and manipulated object included).
-
-    Attributes:
-        depth: (H, W) depth along the optical axis (m); non-finite or <= 0: nothing seen.
-        mask: (H, W) bool, the manipulated object's pixels (segmentation).
-        camera: the camera that took it.
-    """
-
-    depth: np.ndarray
-    mask: np.ndarray
-    camera: Camera
-
-    def __post_init__(self) -> None:
-        d = np.asarray(self.depth, dtype=np.float64)
-        m = np.asarray(self.mask, dtype=bool)
-        shape = (self.camera.height, self.camera.width)
-        if d.shape != shape or m.shape != shape:
-            raise ValueError(
-                f"frame depth {d.shape} and mask {m.shape} must match the camera's (H, W) = {shape}"
-            )
-        object.__setattr__(self, "depth", d)
-        object.__setattr__(self, "mask", m)
-
-    def object_points(self) -> np.ndarray:
-        """The object's pixels back-projected to world points (P, 3) (valid depth only)."""
-        v, u = np.nonzero(self.mask & np.isfinite(self.depth) & (self.depth > 0))
-        return self.camera.unproject(u + 0.5, v + 0.5, self.depth[v, u])
+# the camera and its frames are :mod:`online_gpis.perception`'s
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ if TYPE_CHECKING:
     from online_gpis.baselines.tampc import TAMPCConfig
     from online_gpis.control.gpis_mppi import CostConfig
     from online_gpis.control.mppi import MPPIConfig
-    from online_gpis.gpis.labels import Camera, Frame
     from online_gpis.gpis.model import GPISConfig
+    from online_gpis.perception import Camera, Frame, Sensors
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,9 @@ class TaskBinding:
         scene_cloud: (P, 3) the environment's point cloud P, with camera.
         render: ``render(env) -> Frame`` of the current scene, with camera (``None``: the
             step's frame was lost, a perturbation of the camera).
+        proprioception: ``proprioception(env, info) -> {name: array}``, what the robot reads of
+            itself after a step (the rope: ``"tools"`` (2, 3)), the state estimators' channel
+            besides the frame (:class:`~online_gpis.perception.Sensors`); ``None``: nothing.
         voxel_bounds: ((3,), (3,)) corners of the voxel prior's grid (default: P's bounding box).
         snapshot: ``snapshot(env) -> (H, W, 3) uint8``, one video image of the current scene.
         error_scale: (nx,) the nominal dynamics' mean absolute one-step error per state entry as
@@ -78,9 +81,18 @@ class TaskBinding:
     scene_depth: np.ndarray | None = None
     scene_cloud: np.ndarray | None = None
     render: Callable[[Any], Frame | None] | None = None
+    proprioception: Callable[[Any, dict[str, Any]], dict[str, np.ndarray]] | None = None
     voxel_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     snapshot: Callable[[Any], np.ndarray] | None = None
     error_scale: torch.Tensor | None = None
+
+    def sense(self, info: dict[str, Any]) -> Sensors:
+        """What the robot senses now: the camera frame (``render``) and its proprioception."""
+        from online_gpis.perception import Sensors
+
+        frame = self.render(self.env) if self.render is not None else None
+        own = self.proprioception(self.env, info) if self.proprioception is not None else {}
+        return Sensors(frame, own)
 
     def goals(self) -> torch.Tensor:
         """The env's goal positions as (g, 3) float64 (read after ``reset``)."""

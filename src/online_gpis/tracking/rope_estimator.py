@@ -1,10 +1,11 @@
 """The rope's tracked state estimate: CDCPD2 on the camera frame, in the estimator slot.
 
 State (81,): the 25 tracked link centres (75) then the two tool positions (6). The tool
-positions come from ``info["grippers"]`` (the robot knows where its tools are); the links come
-from :class:`~online_gpis.tracking.cdcpd.CDCPDTracker` on the frame's rope points. As in the
-paper (which tracks from a known initial state), :meth:`CDCPDEstimator.reset` starts the tracker
-from the true link centres in ``obs``; afterwards ``obs`` is never read.
+positions come from the robot's proprioception (``sensors.reading("tools")``: the robot knows
+where its tools are); the links come from :class:`~online_gpis.tracking.cdcpd.CDCPDTracker` on
+the frame's rope points. As in the paper (which tracks from a known initial state),
+:meth:`CDCPDEstimator.reset` starts the tracker from the link centres of the initial state
+``x0``; afterwards only the sensors are read.
 
 Rope model: a straight template of ``n_links`` nodes ``link_length_m`` apart. The end links are
 welded to the tools, their centres half a link away: by default (``pins="offset"``) the pins are
@@ -25,6 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from online_gpis.config import check
+from online_gpis.perception import Sensors
 from online_gpis.tracking.base import StateEstimator
 from online_gpis.tracking.cdcpd import (
     CDCPDConfig,
@@ -76,12 +78,6 @@ class RopeTrackingConfig:
               f"rigidity_k_per_m must be >= 0, got {self.rigidity_k_per_m}")
 
 
-def camera_origin(extrinsics: np.ndarray) -> np.ndarray:
-    """The camera centre (3,) in the world from a world-to-camera transform (4, 4)."""
-    e = np.asarray(extrinsics, dtype=np.float64)
-    return -e[:3, :3].T @ e[:3, 3]
-
-
 class CDCPDEstimator(StateEstimator):
     """CDCPD2 rope tracking as a :class:`StateEstimator`.
 
@@ -122,20 +118,28 @@ class CDCPDEstimator(StateEstimator):
     def _state(self, nodes: np.ndarray, grippers: np.ndarray) -> np.ndarray:
         return np.concatenate([nodes.ravel(), grippers.ravel()])  # (3 n + 6,)
 
-    def reset(self, obs: np.ndarray, frame: Any | None, info: dict[str, Any]) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float64).reshape(-1)
+    def reset(self, x0: np.ndarray, sensors: Sensors) -> np.ndarray:
+        x0 = np.asarray(x0, dtype=np.float64).reshape(-1)
         n = self.n_links
-        if obs.shape != (3 * n + 6,):
-            raise ValueError(f"obs must have shape ({3 * n + 6},), got {obs.shape}")
-        nodes = obs[: 3 * n].reshape(n, 3)
+        if x0.shape != (3 * n + 6,):
+            raise ValueError(f"x0 must have shape ({3 * n + 6},), got {x0.shape}")
+        nodes = x0[: 3 * n].reshape(n, 3)
         self.tracker.reset(nodes)  # the known initial state
-        grippers = np.asarray(info["grippers"], dtype=np.float64).reshape(2, 3)
+        grippers = self._tools(sensors)
         if self.cfg.pins == "offset":
             self._pin_offset = nodes[[0, -1]] - grippers
         self._counts = dict.fromkeys(self._counts, 0)
         self._grippers = grippers.copy()
         self.diagnostics = {"event": "reset", **self._counts}
         return self._state(self.tracker.nodes, grippers)
+
+    @staticmethod
+    def _tools(sensors: Sensors) -> np.ndarray:
+        """The tools' positions (2, 3) from the robot's proprioception (``"tools"``)."""
+        tools = np.array(sensors.reading("tools"), dtype=np.float64)
+        if tools.shape != (2, 3):
+            raise ValueError(f"proprioception 'tools' must have shape (2, 3), got {tools.shape}")
+        return tools
 
     def predict(self, grippers: np.ndarray) -> np.ndarray | None:
         """Y_pred (n, 3) for the tools now at ``grippers`` (2, 3), from the last estimate and the
@@ -148,12 +152,13 @@ class CDCPDEstimator(StateEstimator):
         return diminishing_rigidity_prediction(y, self.tracker.template, self.tracker.pinned,
                                                grippers - self._grippers, self.cfg.rigidity_k_per_m)
 
-    def update(self, obs: np.ndarray, frame: Any | None, info: dict[str, Any]) -> np.ndarray:
-        grippers = np.asarray(info["grippers"], dtype=np.float64).reshape(2, 3)
+    def update(self, sensors: Sensors, truth: np.ndarray | None = None) -> np.ndarray:
+        grippers = self._tools(sensors)
+        frame = sensors.frame
         if frame is None:
             points, origin = np.zeros((0, 3)), None
         else:
-            points, origin = frame.object_points(), camera_origin(frame.camera.extrinsics)
+            points, origin = frame.object_points(), frame.camera.origin
         y_pred = self.predict(grippers)
         self._grippers = grippers.copy()
         res = self.tracker.step(points, grippers + self._pin_offset, origin, frame=frame, y_pred=y_pred)
@@ -185,4 +190,4 @@ def make_cdcpd_estimator(cfg: Any, binding: Any) -> CDCPDEstimator:
     return CDCPDEstimator(rc.n_links, rc.link_length_m, rc.rope_radius_m, tcfg, boxes)
 
 
-__all__ = ["CDCPDEstimator", "RopeTrackingConfig", "camera_origin", "make_cdcpd_estimator"]
+__all__ = ["CDCPDEstimator", "RopeTrackingConfig", "make_cdcpd_estimator"]

@@ -16,7 +16,7 @@ from online_gpis.tasks.rope.config import RobotConfig, RopeConfig  # noqa: E402
 
 _LAZY = {
     "RopeDynamicsData": "data", "collect_rope_dynamics": "data",
-    "NU": "env", "RopeEnv": "env", "RopeFrame": "env", "make_rope_env": "env", "state_size": "env",
+    "NU": "env", "RopeEnv": "env", "make_rope_env": "env", "state_size": "env",
     "DualArmIK": "robot", "IKResult": "robot",
 }
 
@@ -28,4 +28,4 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = ["NU", "DualArmIK", "IKResult", "RobotConfig", "RopeConfig", "RopeDynamicsData", "RopeEnv",
-           "RopeFrame", "collect_rope_dynamics", "make_rope_env", "state_size"]
+           "collect_rope_dynamics", "make_rope_env", "state_size"]

@@ -25,7 +25,6 @@ jitter), and only when a sensor perturbation is on, so an unperturbed env draws 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -34,10 +33,9 @@ import numpy as np
 from gymnasium import spaces
 
 from online_gpis.config import apply_overrides
-from online_gpis.gpis.labels import Camera
+from online_gpis.perception import Frame, look_at_camera
 from online_gpis.sim_checks import raise_mujoco_warnings
 from online_gpis.tasks.rope import scene
-from online_gpis.tasks.rope.camera import back_project, look_at_camera
 from online_gpis.tasks.rope.config import RopeConfig
 from online_gpis.tasks.rope.depth_noise import apply_depth_noise
 from online_gpis.tasks.rope.robot import SIDES, DualArmIK, add_robot, joint_names, tool_body, tool_site
@@ -48,21 +46,6 @@ NU = 6  # action: left then right tool displacement (m)
 def state_size(n_links: int) -> int:
     """Size of the state vector: link centres then the two tool positions."""
     return 3 * n_links + 6
-
-
-@dataclass(frozen=True)
-class RopeFrame:
-    """One fixed-camera observation of the current scene (robot and rope included).
-
-    Attributes:
-        depth: (H, W) distance along the optical axis (m); ``inf`` where nothing is seen.
-        rope_mask: (H, W) bool, pixels showing a rope link.
-        camera: the camera the frame was taken with.
-    """
-
-    depth: np.ndarray
-    rope_mask: np.ndarray
-    camera: Camera
 
 
 def build_model(cfg: RopeConfig) -> mujoco.MjModel:
@@ -109,6 +92,9 @@ class RopeEnv(gym.Env):
         lim = cfg.step_limit_m
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.nx,), dtype=np.float64)
         self.action_space = spaces.Box(-lim, lim, shape=(NU,), dtype=np.float64)
+        # the pinhole model of the scene's fixed camera (MuJoCo's cameras look along their -z
+        # with +y up in the image; the pinhole convention looks along +z with v down; MuJoCo's
+        # depth renders hold the distance along the optical axis, the pinhole z)
         self.camera = look_at_camera(np.array(cfg.camera_pos), np.array(cfg.camera_target),
                                      cfg.camera_fovy_deg, cfg.image_width, cfg.image_height)
         # ids, resolved once
@@ -384,7 +370,7 @@ class RopeEnv(gym.Env):
         ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
         return depth, ids
 
-    def render_frame(self) -> RopeFrame:
+    def render_frame(self) -> Frame:
         """The fixed camera's view of the current scene: depth and rope mask (robot included),
         with the sensor's errors when ``config.depth_noise`` has a model (NaN depth: no reading)."""
         depth, ids = self.render_depth_and_segmentation(
@@ -396,9 +382,9 @@ class RopeEnv(gym.Env):
         noise = self.config.depth_noise
         if noise.enabled:
             depth, mask = apply_depth_noise(depth, mask, noise, self._sensor(), self.camera.intrinsics)
-        return RopeFrame(depth=depth, rope_mask=mask, camera=self.camera)
+        return Frame(depth=depth, mask=mask, camera=self.camera)
 
-    def camera_frame(self) -> RopeFrame | None:
+    def camera_frame(self) -> Frame | None:
         """What the robot receives from the camera after this step: :meth:`render_frame`, or
         ``None`` when the step's frame was lost (``config.frame_drop_p``; ``info["frame_dropped"]``)."""
         return None if self._frame_lost else self.render_frame()
@@ -427,7 +413,7 @@ class RopeEnv(gym.Env):
         if noise.enabled and noise.scene:  # one noisy capture of D, its own seeded draws
             depth, _ = apply_depth_noise(depth, None, noise, np.random.default_rng(noise.scene_seed),
                                          self.camera.intrinsics)
-        cloud = back_project(self.camera, depth)
+        cloud = self.camera.back_project(depth)
         if self.config.crop_cloud:
             lo, hi = np.array(self.config.cloud_low), np.array(self.config.cloud_high)
             cloud = cloud[((cloud >= lo) & (cloud <= hi)).all(axis=1)]

@@ -22,8 +22,8 @@ from online_gpis.baselines.tampc import TAMPCConfig
 from online_gpis.config import ConfigError, from_dict, to_dict
 from online_gpis.control.gpis_mppi import CostConfig
 from online_gpis.control.mppi import MPPIConfig
-from online_gpis.gpis.labels import Frame
 from online_gpis.gpis.model import GPISConfig
+from online_gpis.perception import Frame
 from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
 from online_gpis.tasks.rope.config import RopeConfig
 
@@ -159,8 +159,10 @@ def bind(cfg: Any) -> TaskBinding:
     env = RopeEnv(rc)
 
     def render(e: RopeEnv) -> Frame | None:
-        f = e.camera_frame()  # None: this step's frame was lost (env.frame_drop_p)
-        return None if f is None else Frame(depth=f.depth, mask=f.rope_mask, camera=f.camera)
+        return e.camera_frame()  # None: this step's frame was lost (env.frame_drop_p)
+
+    def proprioception(e: RopeEnv, info: dict[str, Any]) -> dict[str, np.ndarray]:
+        return {"tools": info["grippers"]}  # (2, 3): the robot knows its tool centre points
 
     def snapshot(e: RopeEnv) -> np.ndarray:
         return np.concatenate([e.render_rgb("fixed", 320, 240), e.render_rgb("side", 320, 240)], 1)
@@ -168,6 +170,7 @@ def bind(cfg: Any) -> TaskBinding:
     return TaskBinding(
         env, model.predict, link_components, torch.tensor([rc.centre_link]), nx=env.nx, nu=env.nu,
         camera=env.camera, scene_depth=env.scene_depth, scene_cloud=env.scene_cloud, render=render,
+        proprioception=proprioception,
         voxel_bounds=(tuple(rc.cloud_low), tuple(rc.cloud_high)), snapshot=snapshot,
         error_scale=(
             error_scale(model, cfg.estimator, env.nx, rc.n_links, cfg.tampc.default_error_scale)
