@@ -59,7 +59,7 @@ def test_resolving_a_config_imports_no_simulator():
 # 1      ``gpis``, ``dynamics``, ``tracking``, ``viz``
 # 2      ``control``
 # 3      ``baselines``
-# 4      ``methods`` (the method registry), ``tasks``
+# 4      ``methods`` (the method registry), ``settings`` (the (task, method) table), ``tasks``
 # 5      ``experiments``, ``envs``
 # 6      ``cli``
 # ====== =========================================================================
@@ -76,7 +76,7 @@ LAYERS = {
     "gpis": 1, "dynamics": 1, "tracking": 1, "viz": 1,
     "control": 2,
     "baselines": 3,
-    "methods": 4, "tasks": 4,
+    "methods": 4, "settings": 4, "tasks": 4,
     "experiments": 5, "envs": 5,
     "cli": 6,
 }
@@ -130,6 +130,17 @@ def test_no_import_against_the_layering():
     ]
     assert all(package(a) != "" or a == "online_gpis" for a in edges())  # only the front door
     assert not bad, "imports against the layering:\n" + "\n".join(bad)
+
+
+def test_task_rooms_hold_task_facts_not_method_settings():
+    """The rooms import no controller, baseline, method registry or settings table: what a method
+    runs with on a task is ``online_gpis.settings``'s (the GPIS's surface metric, a task fact the
+    rooms give through ``true_obstacles``, is the one library import they may make)."""
+    bad = [
+        f"{a} -> {b}" for a, deps in edges().items() if package(a) == "tasks" for b in sorted(deps)
+        if package(b) in ("control", "baselines", "methods", "settings")
+    ]
+    assert not bad, "task rooms naming method settings:\n" + "\n".join(bad)
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:

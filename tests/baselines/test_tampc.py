@@ -29,8 +29,8 @@ from online_gpis.baselines.tampc import (
 from online_gpis.baselines.tampc.bandit import KalmanBandit, convex_arms
 from online_gpis.config import ConfigError, apply_overrides, to_dict
 from online_gpis.control.mppi import MPPIConfig
+from online_gpis.settings import task_defaults
 from online_gpis.tasks.point import PointConfig, PointEnv, point_nominal_dynamics
-from online_gpis.tasks.registry import task_room
 
 torch.set_num_threads(1)
 
@@ -39,7 +39,7 @@ IDX = torch.tensor([0, 1])
 
 
 def _point_tampc(samples: int = 100, horizon: int = 10, **over) -> TAMPC:
-    tc = replace(task_room("point").default_config("point", "tampc").tampc, **over)
+    tc = replace(task_defaults("point", "tampc").tampc, **over)
     e = torch.full((3,), tc.default_error_scale)
     return TAMPC(
         point_nominal_dynamics(STEP), torch.tensor([0.0, 0.2, 0.1]), e, 3,
@@ -389,7 +389,7 @@ def test_make_tampc_reads_task_mppi_and_error_scale():
 
     cfg = SimpleNamespace(
         task="peg-u", seed=3, device="cpu", mppi=MPPIConfig(samples=64, horizon=15),
-        tampc=task_room("peg-u").default_config("peg-u", "tampc").tampc,
+        tampc=task_defaults("peg-u", "tampc").tampc,
     )
     binding = SimpleNamespace(
         dynamics=Model().predict, goals=lambda: torch.tensor([[0.0, 0.2, 0.19]]), nx=5,

@@ -10,7 +10,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from online_gpis.experiments.run import make_config, run_episode  # noqa: E402
-from online_gpis.tasks.registry import task_room  # noqa: E402
+from online_gpis.settings import task_defaults  # noqa: E402
 
 SMALL = ["mppi.samples=48", "mppi.horizon=6", "gpis.d_max=400"]
 
@@ -43,7 +43,7 @@ def test_rope_rejects_what_it_does_not_run():
     from online_gpis.config import ConfigError
 
     with pytest.raises(ConfigError, match="no rope implementation"):
-        task_room("rope").default_config("rope", "point-only")
+        task_defaults("rope", "point-only")
     with pytest.raises(ConfigError, match="takes no layout"):
         make_config("rope", "gpis", 0, ["layout=x.yaml"])
     with pytest.raises(ConfigError, match="env.nope"):

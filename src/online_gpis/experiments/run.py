@@ -44,6 +44,7 @@ from online_gpis.experiments.watch import EpisodeWatch, RecordingConfig, check_r
 from online_gpis.gpis.model import GPISConfig
 from online_gpis.gpis.recovery import SurfaceConfig
 from online_gpis.methods import METHODS
+from online_gpis.settings import task_defaults
 from online_gpis.sim_checks import check_finite, watch_env
 from online_gpis.tasks.base import EpisodeRecord, TaskBinding
 from online_gpis.tasks.registry import runnable_tasks, task_room
@@ -152,12 +153,13 @@ def task_ids() -> tuple[str, ...]:
 
 
 def default_config(task: str, method: str = "gpis", seed: int = 0) -> RunConfig:
-    """The task's Table II column (its room's ``default_config``) with the method's switches."""
+    """The settings of (task, method) (:func:`online_gpis.settings.task_defaults`: the task's
+    Table II column and the method's tuning there) with the method's switches."""
     if task not in runnable_tasks():
         raise ConfigError(f"unknown task {task!r}; known: {list(runnable_tasks())}")
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; known: {list(METHODS)}")
-    d = task_room(task).default_config(task, method)
+    d = task_defaults(task, method)
     cost = replace(d.cost, **METHODS[method].cost_switches)
     return RunConfig(
         task=task, method=method, seed=seed, max_steps=d.max_steps, gpis=d.gpis, mppi=d.mppi,
@@ -183,7 +185,7 @@ def make_config(
                 f"cost.{key}={value}); choose the method instead (known: {list(METHODS)})"
             )
     room = task_room(task)
-    if cfg.layout is not None and not room.default_config(task, method).layouts:
+    if cfg.layout is not None and not task_defaults(task, method).layouts:
         raise ConfigError(f"task {task!r} takes no layout files (got layout={cfg.layout!r})")
     validate = getattr(room, "validate", None)
     if validate is not None:  # the task's own options (env), before anything runs or is written

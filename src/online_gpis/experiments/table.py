@@ -465,9 +465,9 @@ _DEFAULT_ESTIMATOR: dict[str, str | None] = {}
 def _default_estimator(task: str) -> str | None:
     if task not in _DEFAULT_ESTIMATOR:
         try:
-            from online_gpis.tasks.registry import task_room
+            from online_gpis.settings import task_defaults
 
-            _DEFAULT_ESTIMATOR[task] = task_room(task).default_config(task, "gpis").estimator
+            _DEFAULT_ESTIMATOR[task] = task_defaults(task, "gpis").estimator
         except Exception:  # a task this install does not know: no default to compare with
             _DEFAULT_ESTIMATOR[task] = None
     return _DEFAULT_ESTIMATOR[task]

@@ -1,49 +1,22 @@
-"""What a task's room returns: its defaults, its binding to the controller, an episode's record.
+"""What a task's room returns: its binding to the controller and an episode's record.
 
-The rooms and their registry are in :mod:`online_gpis.tasks.registry`; a room's
-``default_config`` returns a :class:`TaskDefaults`, its ``bind`` a :class:`TaskBinding`, and its
-``plot_episode`` draws an :class:`EpisodeRecord`. This module imports no room and no simulator.
+The rooms and their registry are in :mod:`online_gpis.tasks.registry`; a room's ``bind`` returns
+a :class:`TaskBinding`, and its ``plot_episode`` draws an :class:`EpisodeRecord`. What each method
+runs with on a task (its settings) is :mod:`online_gpis.settings`'s. This module imports no room,
+no controller and no simulator.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 if TYPE_CHECKING:
-
-    from online_gpis.baselines.tampc import TAMPCConfig
-    from online_gpis.control.gpis_mppi import CostConfig
-    from online_gpis.control.mppi import MPPIConfig
-    from online_gpis.gpis.model import GPISConfig
     from online_gpis.perception import Camera, Frame, Sensors
-
-
-@dataclass(frozen=True)
-class TaskDefaults:
-    """A task's defaults for one method (its column of the paper's Table II).
-
-    Attributes:
-        gpis, mppi, cost, tampc: component configs.
-        max_steps: control-step budget.
-        env: the env's options as plain values (``--set env.<key>=...`` overrides them; the room
-            validates them when it builds the env).
-        estimator: the default state source (a name in ``online_gpis.tracking.ESTIMATORS``).
-        layouts: whether the task takes ``--layout`` files.
-    """
-
-    gpis: GPISConfig
-    mppi: MPPIConfig
-    cost: CostConfig
-    tampc: TAMPCConfig
-    max_steps: int = 500
-    env: dict[str, Any] = field(default_factory=dict)
-    estimator: str = "true"
-    layouts: bool = False
 
 
 @dataclass

@@ -16,11 +16,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from online_gpis.baselines.tampc import TAMPCConfig
 from online_gpis.config import ConfigError, apply_overrides, check, from_dict
-from online_gpis.control.gpis_mppi import CostConfig
-from online_gpis.control.mppi import MPPIConfig
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding
 
 
 @dataclass(frozen=True)
@@ -116,23 +113,6 @@ def make_point_env(max_steps: int = 200, **overrides: Any) -> PointEnv:
     if overrides:
         cfg = apply_overrides(cfg, overrides)
     return PointEnv(cfg)
-
-
-def default_config(task: str, method: str) -> TaskDefaults:
-    """The point task uses the peg's Table II column (horizon 10); TAMPC sees a 3-d state."""
-    from online_gpis.tasks.peg.room import NEEDS_CAMERA, peg_gpis_config
-
-    if method in NEEDS_CAMERA:
-        raise ConfigError(f"method {method!r} needs a camera's point cloud; task {task!r} has no camera")
-    return TaskDefaults(
-        gpis=peg_gpis_config("peg-t"),
-        mppi=MPPIConfig(samples=500, horizon=10, lambda_=0.01, noise_sigma=(0.2, 0.2)),
-        cost=CostConfig(alpha=0.003, beta=0.6, eta=1.0, c=1000.0, r_g=0.02),
-        # Q = diag(1, 1, 0); E = 2e-4 m since its free-space model is exact, so that a push
-        # blocked by ~8 % of a full 0.03 m step registers
-        tampc=TAMPCConfig(goal_q=(1.0, 1.0, 0.0), default_error_scale=2e-4),
-        max_steps=200,
-    )
 
 
 def point_config(cfg: Any) -> PointConfig:

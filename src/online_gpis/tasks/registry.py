@@ -2,16 +2,15 @@
 
 >>> env = make_task("peg-t")                       # shipped layout, default PegConfig
 >>> env = make_task("peg-t", layout="my.yaml")     # a user's layout file
->>> room = task_room("rope")                       # the rope's defaults, binding and figures
->>> defaults = room.default_config("rope", "gpis") # its Table II column for one method
+>>> room = task_room("rope")                       # the rope's binding and figures
 
 A :class:`TaskSpec` names its env factory and its room by string entry points, imported only
-when used, so importing this module imports no simulator. A room is a module with
+when used, so importing this module imports no simulator. A room holds task facts only, the
+settings each method runs with on the task (its Table II column) being
+:mod:`online_gpis.settings`'s. A room is a module with
 
-* ``default_config(task_id, method) -> TaskDefaults``: the task's Table II column (GPIS, MPPI,
-  cost and TAMPC parameters, step budget, env options, state estimator);
 * ``bind(cfg) -> TaskBinding``: the env and what a controller needs from it (nominal dynamics,
-  component map, goal components, camera, scene point cloud);
+  component map, goal components, camera, scene point cloud, proprioception);
 * ``plot_episode(path, record) -> list[Path]``: the task's figures of one episode;
 * optionally ``validate(cfg)``: check the task's own options (raise ``ConfigError``) before a run
   starts or writes anything.

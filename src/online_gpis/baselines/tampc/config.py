@@ -15,7 +15,7 @@ MODES: tuple[str, ...] = ("nominal", "local", "recovery")
 class TAMPCConfig:
     """TAMPC parameters; defaults are the peg's (docs/tampc.md).
 
-    Per-task values are set by each task's ``default_config`` (the task registry): ``speed_window``
+    Per-task values are set in the settings table (:mod:`online_gpis.settings`): ``speed_window``
     15 for Peg-U (5 otherwise), ``trap_weight_decay`` 0.95 for Peg-I (0.9 otherwise), ``goal_q``
     sized to the state.
     """

@@ -4,8 +4,9 @@ A run of ``peg-random`` with seed ``s`` plays on board ``peg-random-<s>``
 (:mod:`online_gpis.tasks.peg.random_layout`), so a sweep's N seeds are N boards; ``--set
 env.layout_seed=K`` fixes board K for every seed, and ``--layout FILE`` replaces the generated
 board by a file (e.g. one written by ``scripts/make_random_layouts.py``). Everything else is the peg
-room's (:mod:`online_gpis.tasks.peg.room`): Peg-I's column of Table II (horizon 20: the generated
-bars are as long as Peg-I's), the free-space MLP, the Fig. 2 plot.
+room's (:mod:`online_gpis.tasks.peg.room`): the free-space MLP, the Fig. 2 plot; its settings are
+Peg-I's column of Table II (horizon 20: the generated bars are as long as Peg-I's;
+:mod:`online_gpis.settings`).
 
 A run folder keeps its board as ``<board name>.yaml`` (``peg-random-7.yaml``: written with the
 figure, listed with its checksum in ``summary.json``'s ``files``; ``--layout`` reruns it, and the
@@ -21,21 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from online_gpis.config import ConfigError
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding
 from online_gpis.tasks.peg import room as peg_room
 
 TASK_ID = "peg-random"
-#: the Table II column the generated boards run with
-BASE_TASK = "peg-i"
-
-
-def default_config(task: str, method: str) -> TaskDefaults:
-    """Peg-I's column, with the env option ``layout_seed`` (``None``: the run's seed)."""
-    if task != TASK_ID:
-        raise ValueError(f"the peg-random room has no task {task!r}; known: [{TASK_ID!r}]")
-    if method in peg_room.NEEDS_CAMERA:
-        raise ConfigError(f"method {method!r} needs a camera's point cloud; task {task!r} has no camera")
-    return replace(peg_room.default_config(BASE_TASK, method), env={"layout_seed": None})
 
 
 def layout_seed(cfg: Any) -> int:

@@ -1,8 +1,7 @@
-"""The rope task's room: Table II's rope column, the binding to the MuJoCo env, its figures.
+"""The rope task's room: the binding to the MuJoCo env, its error statistics, its figures.
 
-* defaults: MPPI lambda 0.1, K 300, T 25, Sigma 0.001 I_6 (a covariance), nu 0.5, gamma 1.5,
-  delta 1, D_max 3000, zeta 0.75, alpha 0.0008, beta 0.4, eta 0.1, C 10, T_e 5, r_g 0.05,
-  r_c 0.01; the voxel prior from the camera's point cloud P (paper III.A.3) and visual labels;
+Its settings (Table II's rope column, the baselines' tuning) are :mod:`online_gpis.settings`'s.
+
 * binding: the learned rope MLP (``dynamics/rope.py``), the 25 link centres as the GPIS's
   components, the centre link (12) as the goal component, the camera with D and P;
 * figures: a Fig. 3-style camera view (the scene at the start, the barrier, the rope centre's
@@ -18,17 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from online_gpis.baselines.tampc import TAMPCConfig
-from online_gpis.config import ConfigError, from_dict, to_dict
-from online_gpis.control.gpis_mppi import CostConfig
-from online_gpis.control.mppi import MPPIConfig
-from online_gpis.gpis.model import GPISConfig
+from online_gpis.config import ConfigError, from_dict
 from online_gpis.perception import Frame
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskDefaults
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding
 from online_gpis.tasks.rope.config import RopeConfig
-
-#: the methods of the rope's rows of Table I, and plain MPPI
-ROPE_METHODS = ("gpis", "gpis-no-uncertainty", "mppi", "tampc", "partial-sdf")
 
 #: per estimator, how much larger the rope MLP's free-space one-step error on the links reads
 #: through it than on the simulator's state (scripts/calibrate_tampc_tracked.py writes it)
@@ -58,85 +50,6 @@ def error_scale(model: Any, estimator: str, nx: int, n_links: int, tool_error: f
     if e.shape != (nx,) or not bool((e > 0).all()):
         raise ValueError(f"rope error scale must be ({nx},) and > 0")
     return e
-
-
-def rope_tampc_config(env: RopeConfig) -> TAMPCConfig:
-    """TAMPC on the rope (paper IV.B): the stuck test and trap distances on the rope centre's R^3
-    position (link 12's state entries), the goal cost on that link only, no online residual model.
-
-    Scaled from the peg's numbers (docs/tampc.md): a zero-effort step is 10 % of a full step
-    (0.1 of the peg's unit controls, here 0.1 x step_limit_m); the local-mode threshold 12.3 on the
-    normalised error ||(X - f) / E|| is for a 5-d state, and a free-space error spread over 81
-    dimensions is sqrt(81 / 5) times larger, so it becomes 12.3 x sqrt(81 / 5) = 49.5; E for the
-    tools (the MLP moves them exactly by u) is their IK tracking error, ~5 mm.
-    """
-    nx = 3 * env.n_links + 6
-    c = 3 * env.centre_link
-    q = [0.0] * nx
-    q[c : c + 3] = [1.0, 1.0, 1.0]
-    return TAMPCConfig(
-        use_gp=False, distance_idx=(c, c + 1, c + 2), goal_q=tuple(q),
-        min_effort=0.1 * env.step_limit_m, error_threshold=12.3 * (nx / 5) ** 0.5,
-        default_error_scale=5e-3,
-    )
-
-
-def rope_gpis_config() -> GPISConfig:
-    """Table II's rope GPIS column, with the kernel bounds the paper does not give.
-
-    Kernel bounds: links are 4 cm apart and the hook's arm 3 cm thick. Measured (seed 0, first 60
-    steps): left free, the refit drifts to a lengthscale of 0.28 m and an output scale of 0.10
-    (most labels are 1 on a +1 prior, so a smooth, quiet field explains them best), too smooth to
-    hold a 3 cm arm: no rollout point ever reached mu + Z sigma <= 0 and J_e shrank with the
-    output scale. So the lengthscale stays within [2, 10] cm and the output scale within
-    [0.2, 2] (labels span [-1, 1] about a +1 / -1 prior).
-    """
-    return GPISConfig(
-        nu=0.5, gamma=1.5, delta=1.0, d_max=3000, zeta=0.75, r_c=0.01,
-        # the links' radius, for --set gpis.contact_from=surface (the rope's radius)
-        component_radius=RopeConfig().rope_radius_m,
-        prior="voxel", voxel_size=0.02,
-        lengthscale_init=0.05, lengthscale_bounds=(0.02, 0.10),
-        outputscale_init=0.5, outputscale_bounds=(0.2, 2.0),
-        noise_init=1e-3, noise_bounds=(1e-6, 0.05),
-        # rope-scale speed (docs/gpis.md): decisions (J_c's set, O) stay exact; the refit's
-        # gradient comes from a random 750-point subset (an approximation of the steering only)
-        mean_precision="float32", screen="bounds", local_points=64, fit_subset=750,
-        kernel_rows="compiled",
-    )
-
-
-def default_config(task: str, method: str) -> TaskDefaults:
-    """Table II, rope column."""
-    if method not in ROPE_METHODS:
-        raise ConfigError(
-            f"method {method!r} has no rope implementation yet; the rope runs {list(ROPE_METHODS)}"
-        )
-    env = RopeConfig()
-    lim = env.step_limit_m
-    # the partial-SDF baseline plans with K 3000, T 150 (paper IV.B); the others with Table II's
-    samples, horizon = (3000, 150) if method == "partial-sdf" else (300, 25)
-    # its 313 GFLOP of MLP rollouts per plan in bfloat16 (AMX): 2.5x faster rollouts on one
-    # thread, links 1 mm from the float32 ones after 25 steps (benchmarks/bench_partial_sdf.py)
-    autocast = "bfloat16" if method == "partial-sdf" else "none"
-    return TaskDefaults(
-        gpis=rope_gpis_config(),
-        mppi=MPPIConfig(
-            samples=samples, horizon=horizon, lambda_=0.1, noise_sigma=(0.001,) * 6,
-            u_min=(-lim,) * 6, u_max=(lim,) * 6, rollout_autocast=autocast,
-        ),
-        # J_e's variance "local": an upper bound of the exact one (docs/gpis.md)
-        cost=CostConfig(
-            alpha=0.0008, beta=0.4, eta=0.1, c=10.0, r_g=0.05, t_e=5, exploration_var="local",
-            obstacle_kernel="compiled",
-        ),
-        tampc=rope_tampc_config(env),
-        max_steps=env.max_steps,
-        env={k: v for k, v in to_dict(env).items() if k != "max_steps"},
-        # the paper tracks the rope (CDCPD2-style, tracking/cdcpd.py); --set estimator=true gives
-        # the simulator's state instead
-        estimator="cdcpd",
-    )
 
 
 def rope_config(cfg: Any) -> RopeConfig:
