@@ -21,272 +21,38 @@ Design (see ``docs/gpis.md``):
   for the exploration cost, whose value is a reward and not a decision (error measured in
   ``benchmarks/bench_gpis.py``). Each row is solved once: the unit kernels of a block of
   queries (``solve_elems``) are kept, split by the screen, and solved in two batched calls.
+
+The configuration is :mod:`online_gpis.gpis.config`'s, the query result and the factor cache
+:mod:`online_gpis.gpis.posterior`'s, and the rope's opt-in speed paths (``var="local"``, the
+float32 and bounds screens) :mod:`online_gpis.gpis.speed`'s; this module is the paper's model.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import gpytorch
 import numpy as np
 import torch
 
-from online_gpis.config import check
 from online_gpis.gpis import fused
+from online_gpis.gpis.config import GPISConfig
 from online_gpis.gpis.data import GPISData
 from online_gpis.gpis.kernels import (
-    SUPPORTED_NU,
     aug_query,
     aug_train,
-    grad_const,
     matern_unit,
 )
 from online_gpis.gpis.mll import exact_mll_loss
+from online_gpis.gpis.posterior import VAR_MODES, FactorCache, Posterior, VarMode
 from online_gpis.gpis.prior import ConstantPrior, VoxelGridPrior
-
-VarMode = Literal["none", "screen", "fast", "all", "local"]
-_VAR_MODES = ("none", "screen", "fast", "all", "local")
-#: unit roundoff of float32
-_U32 = 2.0**-24
-
+from online_gpis.gpis.speed import TieredPosterior
 
 #: the largest query coordinate (m): beyond ~1e154 a squared distance overflows float64 and the
 #: posterior would be NaN; far below that every kernel value is 0 (the prior), so refuse instead
 QUERY_LIMIT_M = 1e100
-
-
-@dataclass(frozen=True)
-class GPISConfig:
-    """GPIS parameters. Defaults: Table II, peg column (nu 1.5, gamma 1, D_max 3000)."""
-
-    nu: float = 1.5
-    #: dynamics labels (eqs. 2-3)
-    gamma: float = 1.0
-    delta: float = 1.0
-    min_pred_disp: float = 1e-6
-    #: the ratio of eq. 2: "distance" (the paper's, |dX_real| / |dX_pred|) or "projection" (the
-    #: progress along the predicted direction, dX_real . dX_pred / |dX_pred|^2; an option, not the
-    #: paper's: sliding along a wall then reads as obstructed, see docs/results.md) or "split"
-    #: (eq. 2's ratio for the visited point, the share of the predicted motion not lost to the
-    #: prediction error for the predicted point, blended with eq. 2's by delta; an option, see
-    #: gpis.labels.dynamics_labels and docs/results.md)
-    label_ratio: Literal["distance", "projection", "split"] = "distance"
-    #: contact radius of the visual labels (m)
-    r_c: float = 0.01
-    #: what "within r_c of P" is measured from: "centre" (the paper's words: the component's
-    #: position) or "surface" (the position minus ``component_radius``: for components that are
-    #: the centres of bodies of that radius, such as rope links, whose centres never come nearer
-    #: than one radius to a surface)
-    contact_from: Literal["centre", "surface"] = "centre"
-    #: the components' radius (m), for ``contact_from="surface"``
-    component_radius: float = 0.0
-    #: the visibility test of the visual labels: "scene" (the paper's: visible iff z < D(u, v),
-    #: D captured once without robot and object) or "frame" (also nothing nearer the camera in the
-    #: current frame: the robot or the object itself hiding the component; an option)
-    visibility: Literal["scene", "frame"] = "scene"
-    #: clean the dynamics labels with visual labels where the task has a camera (paper III.A.2)
-    visual_labels: bool = True
-    d_max: int = 3000
-    #: confidence of the upper bound mu + Z sigma, Z = Phi^-1(zeta)
-    zeta: float = 0.85
-    #: prior mean: "constant" (prior_value) or "voxel" (built from a point cloud by the task)
-    prior: Literal["constant", "voxel"] = "constant"
-    prior_value: float = 0.0
-    voxel_size: float = 0.02
-    voxel_occupied_value: float = -1.0
-    voxel_free_value: float = 1.0
-    #: kernel hyperparameters: initial values and bounds
-    lengthscale_init: float = 0.05
-    outputscale_init: float = 1.0
-    noise_init: float = 1e-3
-    lengthscale_bounds: tuple[float, float] = (0.005, 1.0)
-    outputscale_bounds: tuple[float, float] = (0.01, 10.0)
-    noise_bounds: tuple[float, float] = (1e-6, 0.1)
-    #: refit: Adam steps on the exact marginal likelihood after each update (0 = fixed kernel)
-    fit_steps: int = 3
-    fit_lr: float = 0.05
-    #: how the refit's loss is differentiated: "closed_form" (gpis.mll: the same loss as
-    #: GPyTorch's ExactMarginalLogLikelihood with its closed-form gradient; 1.5-2x faster at
-    #: N = 440-1,000, benchmarks/bench_refit.py) or "gpytorch" (autograd through its Cholesky)
-    fit_backend: Literal["closed_form", "gpytorch"] = "closed_form"
-    min_fit_points: int = 3
-    #: goal seeds are never removed by the D_max rule
-    pin_goals: bool = True
-    #: queries per chunk are chosen so that chunk * N <= chunk_elems (the kernel's working set)
-    chunk_elems: int = 1 << 16
-    #: screened variance ("screen", "fast"): unit kernels are held for blocks of whole chunks
-    #: with block * N <= solve_elems (at least one chunk; 2^19 float64 values = 4 MB), whose rows
-    #: are split by the screen and solved once each
-    solve_elems: int = 1 << 19
-    # --- speed options for large problems (the rope); the defaults keep the exact dense paths
-    #: "float64": every query's mean in float64. "float32": calls with var="screen" or "local"
-    #: and no gradient evaluate the kernel rows of all queries in float32 with an a-priori error
-    #: bound per query (see GPIS._residual32) and recompute in float64 every query whose bound
-    #: does not prove ``mean > max(-Z, 0) sigma_max``: every query the collision indicator can
-    #: fire on, and every query near it, has its float64 mean; the others hold the float32 value
-    #: (error within the reported bound, ``Posterior.mean_err``)
-    mean_precision: Literal["float64", "float32"] = "float64"
-    #: "mean": var="screen" solves the exact variance wherever mu <= max(-Z, 0) sigma_max.
-    #: "bounds" (needs zeta > 0.5): first decides mu + Z sigma <= 0 with upper bounds of sigma,
-    #: the prior's sqrt(s2) and the local variance (conditioning on the local_points training
-    #: points nearest a block of queries, an upper bound of the exact variance), and solves the
-    #: exact variance only for the queries neither bound decides (see GPIS._posterior_tiered)
-    screen: Literal["mean", "bounds"] = "mean"
-    #: training points conditioned on by the local variance (var="local", screen="bounds")
-    local_points: int = 256
-    #: queries per local neighbourhood (spatially sorted blocks share one neighbourhood)
-    local_block: int = 64
-    #: float64 rows recomputed / solved per batch: batch * N <= recheck_elems (at least 256 rows)
-    recheck_elems: int = 1 << 21
-    #: threads for the query's elementwise chunk loops of the speed paths (0: leave the caller's
-    #: setting; 1 avoids the thread overhead of small ops when the caller uses 2)
-    chunk_threads: int = 0
-    #: on CPU, the speed paths' float32 mean pass and float64 mean rechecks run in a compiled
-    #: one-pass loop (gpis/fused.py: built on first use with the system's C compiler; the same
-    #: arithmetic, so the same error bound) when it is available; False, or no compiler: torch's
-    #: eager chunks. Threads: chunk_threads, or torch's setting when 0
-    fused_kernels: bool = True
-    #: how float64 kernel matrices are built: the Gram matrix K of each factorisation and the
-    #: kernel rows of the speed paths' exact variance solves. "matmul": torch, from the matmul
-    #: form of the squared distances (errors ~1e-16 |x - c|^2 / l^2 in a^2, ~3e-8 in k at
-    #: neighbouring points for nu 0.5); "compiled": coordinate-wise differences in one compiled
-    #: pass (gpis/fused.py; ~1e-16 in k, ~2.6x faster; CPU, else "matmul"). The rope uses it
-    kernel_rows: Literal["matmul", "compiled"] = "matmul"
-    #: refit on a random subset of this many training points (0: all points, the exact gradient);
-    #: a fresh subset each fit(), from a generator seeded with fit_seed
-    fit_subset: int = 0
-    fit_seed: int = 0
-
-    def __post_init__(self) -> None:
-        check(self.nu in SUPPORTED_NU, f"nu must be one of {SUPPORTED_NU}, got {self.nu}")
-        check(self.gamma >= 1.0, f"gamma must be >= 1, got {self.gamma}")
-        check(0.0 < self.delta <= 1.0, f"delta must be in (0, 1], got {self.delta}")
-        check(
-            self.label_ratio in ("distance", "projection", "split"),
-            f"label_ratio must be 'distance', 'projection' or 'split', got {self.label_ratio!r}",
-        )
-        check(
-            isinstance(self.d_max, int) and not isinstance(self.d_max, bool) and self.d_max >= 1,
-            f"d_max must be an integer >= 1, got {self.d_max!r}",
-        )
-        check(0.0 < self.zeta < 1.0, f"zeta must be in (0, 1), got {self.zeta}")
-        check(self.r_c > 0, f"r_c must be > 0, got {self.r_c}")
-        check(self.contact_from in ("centre", "surface"),
-              f"contact_from must be 'centre' or 'surface', got {self.contact_from!r}")
-        check(self.component_radius >= 0, f"component_radius must be >= 0, got {self.component_radius}")
-        check(self.visibility in ("scene", "frame"),
-              f"visibility must be 'scene' or 'frame', got {self.visibility!r}")
-        check(self.voxel_size > 0, f"voxel_size must be > 0, got {self.voxel_size}")
-        for name in ("lengthscale", "outputscale", "noise"):
-            lo, hi = getattr(self, f"{name}_bounds")
-            init = getattr(self, f"{name}_init")
-            check(0 < lo < hi, f"{name}_bounds must satisfy 0 < lo < hi, got {(lo, hi)}")
-            check(lo < init < hi, f"{name}_init {init} must lie strictly inside {(lo, hi)}")
-        check(self.fit_steps >= 0, f"fit_steps must be >= 0, got {self.fit_steps}")
-        check(self.fit_lr > 0, f"fit_lr must be > 0, got {self.fit_lr}")
-        check(
-            self.fit_backend in ("closed_form", "gpytorch"),
-            f"fit_backend must be 'closed_form' or 'gpytorch', got {self.fit_backend!r}",
-        )
-        check(self.chunk_elems >= 1024, f"chunk_elems must be >= 1024, got {self.chunk_elems}")
-        check(self.solve_elems >= 1024, f"solve_elems must be >= 1024, got {self.solve_elems}")
-        check(
-            self.mean_precision in ("float64", "float32"),
-            f"mean_precision must be 'float64' or 'float32', got {self.mean_precision!r}",
-        )
-        check(self.screen in ("mean", "bounds"), f"screen must be 'mean' or 'bounds', got {self.screen!r}")
-        check(self.local_points >= 1, f"local_points must be >= 1, got {self.local_points}")
-        check(self.local_block >= 1, f"local_block must be >= 1, got {self.local_block}")
-        check(self.recheck_elems >= 1024, f"recheck_elems must be >= 1024, got {self.recheck_elems}")
-        check(self.chunk_threads >= 0, f"chunk_threads must be >= 0, got {self.chunk_threads}")
-        check(
-            isinstance(self.fused_kernels, bool),
-            f"fused_kernels must be true or false, got {self.fused_kernels!r}",
-        )
-        check(
-            self.kernel_rows in ("matmul", "compiled"),
-            f"kernel_rows must be 'matmul' or 'compiled', got {self.kernel_rows!r}",
-        )
-        check(self.fit_subset >= 0, f"fit_subset must be >= 0, got {self.fit_subset}")
-
-    @property
-    def z(self) -> float:
-        """Z-score of the confidence zeta."""
-        return float(torch.special.ndtri(torch.tensor(self.zeta, dtype=torch.float64)))
-
-
-@dataclass
-class Posterior:
-    """GPIS posterior at queries of shape (..., 3).
-
-    Attributes:
-        mean: (...) posterior mean (prior included).
-        var: (...) latent posterior variance (no observation noise), or None.
-        grad: (..., 3) gradient of the mean w.r.t. the query, or None.
-        upper: (...) mu + Z sigma, or None.
-        var_exact: (...) bool, where ``var`` is exact (all True unless var="screen", "fast"
-            or "local"); elsewhere ``var`` is an upper bound of the exact variance (the prior
-            variance or a local variance), except for var="fast"'s float32 solves.
-        mean_err: (...) a bound on |mean - float64 mean| (0 where the mean is float64), or None
-            (all float64).
-    """
-
-    mean: torch.Tensor
-    var: torch.Tensor | None = None
-    grad: torch.Tensor | None = None
-    upper: torch.Tensor | None = None
-    var_exact: torch.Tensor | None = None
-    mean_err: torch.Tensor | None = None
-
-    def reshaped(self, lead: torch.Size, dtype: torch.dtype) -> Posterior:
-        """This posterior of flat (M,) queries with the leading shape ``lead``, floats in ``dtype``."""
-
-        def f(t: torch.Tensor | None, tail: tuple[int, ...] = ()) -> torch.Tensor | None:
-            return None if t is None else t.reshape(*lead, *tail).to(dtype)
-
-        return Posterior(
-            mean=f(self.mean), var=f(self.var), grad=f(self.grad, (3,)), upper=f(self.upper),
-            var_exact=None if self.var_exact is None else self.var_exact.reshape(lead),
-            mean_err=f(self.mean_err),
-        )
-
-
-class _Threads:
-    """Sets torch's intra-op threads to ``n`` inside the block (n = 0: leaves them)."""
-
-    def __init__(self, n: int) -> None:
-        self.n, self.old = n, 0
-
-    def __enter__(self) -> None:
-        if self.n:
-            self.old = torch.get_num_threads()
-            torch.set_num_threads(self.n)
-
-    def __exit__(self, *exc: object) -> None:
-        if self.n:
-            torch.set_num_threads(self.old)
-
-
-def _part1by2(v: torch.Tensor) -> torch.Tensor:
-    """Spread the low 21 bits of v (int64) to every third bit (for Morton codes)."""
-    v = v & 0x1FFFFF
-    v = (v | (v << 32)) & 0x1F00000000FFFF
-    v = (v | (v << 16)) & 0x1F0000FF0000FF
-    v = (v | (v << 8)) & 0x100F00F00F00F00F
-    v = (v | (v << 4)) & 0x10C30C30C30C30C3
-    return (v | (v << 2)) & 0x1249249249249249
-
-
-def _morton_order(q: torch.Tensor) -> torch.Tensor:
-    """A permutation (m,) of the points q (m, 3) along a Morton (Z-order) curve."""
-    lo = q.min(0).values
-    span = float((q.max(0).values - lo).max()) or 1.0
-    ijk = ((q - lo) * ((2**21 - 1) / span)).long().clamp_(0, 2**21 - 1)
-    code = _part1by2(ijk[:, 0]) | (_part1by2(ijk[:, 1]) << 1) | (_part1by2(ijk[:, 2]) << 2)
-    return torch.argsort(code)
 
 
 class _HyperGP(gpytorch.models.ExactGP):
@@ -312,54 +78,7 @@ class _HyperGP(gpytorch.models.ExactGP):
         return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
 
 
-@dataclass
-class _Cache:
-    x: torch.Tensor  # (N, 3)
-    chol: torch.Tensor  # (N, N) lower
-    alpha: torch.Tensor  # (N,)
-    #: L^T (upper, contiguous) in float32 for the "fast" solves, made on first use
-    chol32: torch.Tensor | None
-    nu: float
-    lengthscale: float
-    outputscale: float
-    noise: float
-    #: the diagonal actually added to s2 K_u (noise plus any jitter of the factorisation)
-    diag: float = 0.0
-    #: obstacle sets keyed by use_uncertainty, computed once per update
-    obstacles: dict[bool, tuple[torch.Tensor, torch.Tensor]] = field(default_factory=dict)
-    # --- the fused query path (see kernels.matern_unit), built once per factorisation
-    #: sqrt(2 nu) / l: inputs in these units give a = scale r
-    scale: float = 0.0
-    #: (3,) centroid of the data: distances are taken from centred coordinates, which keeps the
-    #: cancellation error of the matmul form (~1e-16 |x - c|^2 / l^2 in a^2) small far from the origin
-    centre: torch.Tensor | None = None
-    #: (N, 5) right factor of a^2 (kernels.aug_train)
-    x_aug: torch.Tensor | None = None
-    #: (N,) s2 alpha: mean = k_u @ alpha_s
-    alpha_s: torch.Tensor | None = None
-    #: (N, 4) (s2 h0 / l^2) [alpha (x - c), alpha]: G = h @ grad_op, grad = G[:, :3] - (q - c) G[:, 3]
-    grad_op: torch.Tensor | None = None
-    #: float32 operands of GPIS._residual32, made on first use: (3, N) scaled centred training
-    #: coordinates, (N, 2) [s2 alpha, |s2 alpha|], the largest |coordinate|, ||s2 alpha||_1
-    x32: torch.Tensor | None = None
-    w32: torch.Tensor | None = None
-    r32: float = 0.0
-    alpha_l1: float = 0.0
-    #: (3, N) float64 scaled centred training coordinates of the compiled mean recheck (_mean64)
-    x64t: torch.Tensor | None = None
-
-    def __post_init__(self) -> None:
-        nu = self.nu
-        self.scale = math.sqrt(2.0 * nu) / self.lengthscale
-        self.centre = self.x.mean(0)
-        xc = self.x - self.centre
-        self.x_aug = aug_train(xc, self.scale)
-        self.alpha_s = self.outputscale * self.alpha
-        c = self.outputscale * grad_const(nu) / self.lengthscale**2
-        self.grad_op = c * torch.cat([self.alpha[:, None] * xc, self.alpha[:, None]], -1)
-
-
-class GPIS:
+class GPIS(TieredPosterior):
     """Online Gaussian process implicit surface: < 0 inside obstacles, 0 on the surface, > 0 free.
 
     Example::
@@ -398,7 +117,7 @@ class GPIS:
         self.noise = self.cfg.noise_init
         self._hyper: _HyperGP | None = None
         self._opt: torch.optim.Optimizer | None = None
-        self._cache: _Cache | None = None
+        self._cache: FactorCache | None = None
         self._work: torch.Tensor | None = None
         self.z = self.cfg.z
         self.last_loss = float("nan")
@@ -541,16 +260,17 @@ class GPIS:
             else:
                 raise RuntimeError("GPIS kernel matrix is not positive definite even with jitter")
         alpha = torch.cholesky_solve(self._residual().unsqueeze(-1), chol).squeeze(-1)
-        self._cache = _Cache(
+        self._cache = FactorCache(
             x, chol, alpha, None, self.cfg.nu, self.lengthscale, self.outputscale, self.noise, diag
         )
 
-    def _ready(self) -> _Cache | None:
+    def _ready(self) -> FactorCache | None:
         if self._cache is None and len(self.data) > 0:
             self.factorize()
         return self._cache
 
-    # ------------------------------------------------------------------ queries
+    # ------------------------------------------------------------------ queries (the speed
+    # paths of the rope, ``var="local"`` and the float32 / bounds screens, are gpis/speed.py's)
 
     def _chunk(self, n_train: int) -> int:
         return max(64, self.cfg.chunk_elems // max(n_train, 1))
@@ -572,8 +292,8 @@ class GPIS:
         x = torch.as_tensor(x)
         if x.shape[-1:] != (3,):
             raise ValueError(f"queries must have shape (..., 3), got {tuple(x.shape)}")
-        if var not in _VAR_MODES:
-            raise ValueError(f"var must be one of {_VAR_MODES}, got {var!r}")
+        if var not in VAR_MODES:
+            raise ValueError(f"var must be one of {VAR_MODES}, got {var!r}")
         out_dtype = x.dtype if x.is_floating_point() else torch.float64
         lead = x.shape[:-1]
         q = x.reshape(-1, 3).to(device=self.device, dtype=torch.float64)  # (M, 3)
@@ -641,16 +361,7 @@ class GPIS:
             post.var_exact = exact.reshape(lead)
         return post
 
-    # ------------------------------------------------------------------ speed paths (rope)
-
-    def _tiered(self, var: str) -> bool:
-        """Whether a query takes :meth:`_posterior_tiered` (only through the opt-in options)."""
-        if var == "local":
-            return True
-        return var == "screen" and (self.cfg.mean_precision == "float32" or self.cfg.screen == "bounds")
-
-    def _threads(self) -> _Threads:
-        return _Threads(self.cfg.chunk_threads)
+    # ------------------------------------------------------------------ helpers of every path
 
     def _fused(self, q: torch.Tensor) -> bool:
         """Whether this query's mean sums run in the compiled loop (gpis/fused.py)."""
@@ -663,206 +374,6 @@ class GPIS:
     def _fused_threads(self) -> int:
         return self.cfg.chunk_threads or torch.get_num_threads()
 
-    def _posterior_tiered(self, q: torch.Tensor, var: VarMode, grad: bool, cache: _Cache) -> Posterior:
-        """var="screen" (with mean_precision="float32" or screen="bounds") or "local" at (M, 3)
-        float64 queries; outputs (M,) float64.
-
-        1. The mean of every query: float64 (with the gradient when asked), or float32 kernel rows
-           with an a-priori error bound ``eps`` (:meth:`_residual32`, mean_precision="float32").
-        2. Every query whose bound does not prove ``mu > t = max(-Z, 0) sigma_max`` (it cannot
-           fire) or, with screen="bounds", ``mu + Z sigma_max <= 0`` (it fires with any variance)
-           gets its float64 mean (kernel rows recomputed in batches).
-        3. screen="bounds" (Z > 0): a candidate (mu <= t) with ``mu + Z sigma_max <= 0`` fires
-           whatever its variance; then the local variance (an upper bound) decides the candidates
-           with ``mu + Z sigma_loc <= 0``. Only the rest get exact float64 solves, batched.
-           screen="mean": every candidate is solved exactly (the dense path's rule).
-        4. var="local": every query without an exact variance gets its local variance.
-        The collision indicator mu + Z sigma <= 0 is the exact float64 one at every query.
-        """
-        cfg, s2, z = self.cfg, cache.outputscale, self.z
-        m = q.shape[0]
-        thr = max(-z, 0.0) * math.sqrt(s2)
-        use32 = cfg.mean_precision == "float32" and not grad
-        g = None
-        if use32:
-            with self._threads():
-                res, eps = self._residual32(q, cache)
-            mean = self.prior(q).to(torch.float64) + res
-            need = mean - eps <= thr
-            if cfg.screen == "bounds" and z > 0:
-                # fires whatever its variance and its float32 rounding: not near the threshold
-                need &= mean + eps + z * math.sqrt(s2) > 0
-            recheck = torch.nonzero(need).squeeze(-1)
-            if recheck.numel():
-                with self._threads():
-                    mean[recheck] = self._mean64(q[recheck], cache)
-                eps[recheck] = 0.0
-        else:
-            base = self.posterior(q, var="none", grad=grad)
-            mean, g = base.mean, base.grad
-            eps = None
-        cand = mean <= thr
-        bounds = cfg.screen == "bounds" and z > 0
-        v = torch.full((m,), s2, dtype=torch.float64, device=q.device)
-        exact = cand.clone()
-        if bounds:
-            exact &= mean + z * math.sqrt(s2) > 0  # the rest fire with any variance
-        if var == "local":
-            v = self._local_var(q, cache)
-        elif bounds and exact.any():
-            idx = torch.nonzero(exact).squeeze(-1)
-            v[idx] = self._local_var(q[idx], cache)
-        if bounds:
-            # the local variance is an upper bound: where it already gives mu + Z sigma <= 0, the
-            # exact variance would too (a relative margin covers its rounding)
-            exact &= mean + z * (v * (1 + 1e-9) + 1e-12 * s2).sqrt() > 0
-        idx = torch.nonzero(exact).squeeze(-1)
-        if idx.numel():
-            v[idx] = self._exact_var_rows(q[idx], cache)
-        post = Posterior(mean=mean, grad=g)
-        post.var = v
-        post.upper = mean + z * v.sqrt()
-        post.var_exact = exact
-        if eps is not None:
-            post.mean_err = eps
-        return post
-
-    def _residual32(self, q: torch.Tensor, cache: _Cache) -> tuple[torch.Tensor, torch.Tensor]:
-        """The GP part of the mean, ``k(q, X) alpha``, from float32 kernel rows, and a bound
-        ``eps`` (M,) on its distance from the exact value. Float64 out.
-
-        Differences are taken coordinate-wise (not the matmul form, whose cancellation near data
-        points is too large in float32) on scaled, centred coordinates; with u = 2^-24, R the
-        largest |coordinate| and a the scaled distance, the float32 distance errs by at most
-        3.5 u (R + a), the kernel value k_u (k_u(a) <= 1, |dk_u/da| <= k_u for nu 0.5 / 1.5 /
-        2.5) by 1.01 k_u 3.5 u (R + a) + 8 u k_u, and the N-term float32 dot product by
-        N u / (1 - N u) of the sum of |terms|. With S = sum_j |s2 alpha_j| k_u(q, x_j) (the second
-        column of the same product) and a k_u(a) <= 1.5:
-
-            |error| <= (N u / (1 - N u) + 10 u + 3.6 u R) S + 5.3 u ||s2 alpha||_1,
-
-        which is doubled for safety (tests/gpis/test_speed_paths.py checks it on problems where
-        the float64 mean is known).
-        """
-        n = cache.x.shape[0]
-        if cache.x32 is None:
-            xs = (cache.x - cache.centre) * cache.scale
-            cache.x32 = xs.to(torch.float32).T.contiguous()  # (3, N)
-            cache.w32 = torch.stack([cache.alpha_s, cache.alpha_s.abs()], -1).to(torch.float32)
-            cache.r32 = float(xs.abs().max())
-            cache.alpha_l1 = float(cache.alpha_s.abs().sum())
-        qs = (q - cache.centre) * cache.scale
-        r = max(cache.r32, float(qs.abs().max())) if q.shape[0] else cache.r32
-        q32 = qs.to(torch.float32)
-        xt = cache.x32
-        if self._fused(q):
-            # the same arithmetic in one pass (coordinate-wise differences, sqrt, exp, any-order sum)
-            out = fused.kernel_sums(q32, xt, cache.w32.T, self.cfg.nu, self._fused_threads())
-        else:
-            out = torch.empty(q.shape[0], 2, dtype=torch.float32, device=q.device)
-            step = self._chunk(n)
-            for lo in range(0, q.shape[0], step):
-                qc = q32[lo : lo + step]
-                d = qc[:, 0:1] - xt[0]
-                a2 = d * d
-                for c in (1, 2):
-                    torch.sub(qc[:, c : c + 1], xt[c], out=d)
-                    a2.addcmul_(d, d)
-                ku, _ = matern_unit(a2, self.cfg.nu)
-                torch.mm(ku, cache.w32, out=out[lo : lo + step])
-        res = out[:, 0].to(torch.float64)
-        gamma = n * _U32 / (1 - n * _U32)
-        eps = out[:, 1].to(torch.float64).mul_(2.0 * 1.02 * (gamma + 10 * _U32 + 3.6 * _U32 * r))
-        eps.add_(2.0 * 5.3 * _U32 * cache.alpha_l1)
-        return res, eps
-
-    @staticmethod
-    def _x64t(cache: _Cache) -> torch.Tensor:
-        """(3, N) float64 scaled, centred training coordinates of the compiled loops (made once)."""
-        if cache.x64t is None:
-            cache.x64t = ((cache.x - cache.centre) * cache.scale).T.contiguous()
-        return cache.x64t
-
-    def _rows64(self, q: torch.Tensor, cache: _Cache):
-        """Batches (lo, hi, k_u) of float64 unit kernel rows (b, N) of the queries q (m, 3)."""
-        n = cache.x.shape[0]
-        step = max(256, self.cfg.recheck_elems // n)
-        xt = self._x64t(cache) if self._compiled_rows(q) else None
-        for lo in range(0, q.shape[0], step):
-            hi = min(lo + step, q.shape[0])
-            if xt is not None:
-                qs = (q[lo:hi] - cache.centre) * cache.scale
-                ku = fused.kernel_rows(qs, xt, self.cfg.nu, 1.0, self._fused_threads())
-            else:
-                a2 = aug_query(q[lo:hi] - cache.centre, cache.scale) @ cache.x_aug.T
-                ku, _ = matern_unit(a2, self.cfg.nu)
-            yield lo, hi, ku
-
-    def _mean64(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
-        """The float64 posterior mean (m,) at q (m, 3), prior included."""
-        mean = self.prior(q).to(torch.float64)
-        if self._fused(q):
-            qs = (q - cache.centre) * cache.scale
-            w = cache.alpha_s[None]
-            xt = self._x64t(cache)
-            return mean.add_(fused.kernel_sums(qs, xt, w, self.cfg.nu, self._fused_threads())[:, 0])
-        for lo, hi, ku in self._rows64(q, cache):
-            mean[lo:hi] += ku @ cache.alpha_s
-        return mean
-
-    def _exact_var_rows(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
-        """The exact float64 variance (m,) at q (m, 3): triangular solves of a few hundred
-        right-hand sides per call (the batches of :meth:`_rows64`)."""
-        v = torch.empty(q.shape[0], dtype=torch.float64, device=q.device)
-        for lo, hi, ku in self._rows64(q, cache):
-            v[lo:hi] = self._solve_var(ku, cache)
-        return v
-
-    def _local_var(self, q: torch.Tensor, cache: _Cache) -> torch.Tensor:
-        """An upper bound (m,) of the exact latent variance at q (m, 3): the variance given only
-        the ``local_points`` training points nearest each block of ``local_block`` queries
-        (queries sorted along a Morton curve so that a block is compact). Conditioning on a
-        subset of the data never lowers the variance, so this is >= the exact variance (in exact
-        arithmetic; a jitter added to a singular local matrix only raises it)."""
-        m, n = q.shape[0], cache.x.shape[0]
-        if m == 0:
-            return torch.empty(0, dtype=torch.float64, device=q.device)
-        p = min(self.cfg.local_points, n)
-        b = self.cfg.local_block
-        s2, scale, nu = cache.outputscale, cache.scale, self.cfg.nu
-        order = _morton_order(q)
-        nb = -(-m // b)
-        pad = torch.cat([order, order[-1:].expand(nb * b - m)])
-        out = torch.empty(nb * b, dtype=torch.float64, device=q.device)
-        # blocks in groups that keep the (g, p, p) local matrices near recheck_elems values
-        group = max(1, self.cfg.recheck_elems // (p * p))
-        xc_all = cache.x - cache.centre
-        for g0 in range(0, nb, group):
-            g1 = min(g0 + group, nb)
-            qb = q[pad[g0 * b : g1 * b]].view(g1 - g0, b, 3)  # (g, b, 3)
-            cen = qb.mean(1)  # (g, 3)
-            d2 = torch.cdist(cen - cache.centre, xc_all)  # (g, N)
-            nbr = d2.topk(p, dim=1, largest=False).indices  # (g, p)
-            xs = cache.x[nbr] - cen[:, None]  # (g, p, 3), centred on the block
-            qq = qb - cen[:, None]
-            kss, _ = matern_unit(aug_query(xs, scale) @ aug_train(xs, scale).transpose(1, 2), nu)
-            kss.mul_(s2).diagonal(dim1=1, dim2=2).add_(cache.diag)
-            chol, info = torch.linalg.cholesky_ex(kss)
-            for jitter in (1e-10, 1e-8, 1e-6):
-                bad = info != 0
-                if not bool(bad.any()):
-                    break
-                kss[bad] += jitter * s2 * torch.eye(p, dtype=kss.dtype, device=kss.device)
-                chol[bad], info[bad] = torch.linalg.cholesky_ex(kss[bad])
-            if bool((info != 0).any()):
-                raise RuntimeError("a local GPIS kernel matrix is not positive definite even with jitter")
-            kq, _ = matern_unit(aug_query(qq, scale) @ aug_train(xs, scale).transpose(1, 2), nu)  # (g, b, p)
-            w = torch.linalg.solve_triangular(chol, kq.transpose(1, 2).mul_(s2), upper=False)  # (g, p, b)
-            out[g0 * b : g1 * b] = (s2 - w.square_().sum(1)).clamp_min_(0.0).reshape(-1)
-        v = torch.empty(m, dtype=torch.float64, device=q.device)
-        v[order] = out[:m]
-        return v
-
     def _workspace(self, numel: int) -> torch.Tensor:
         """A float64 buffer of at least ``numel`` elements, kept between queries (a fresh one
         each call costs page faults: ~1 ms per 4 MB here)."""
@@ -874,7 +385,9 @@ class GPIS:
             self._work = torch.empty(numel, dtype=torch.float64, device=self.device)
         return self._work[:numel]
 
-    def _block_var(self, kub: torch.Tensor, mean: torch.Tensor, var: VarMode, cache: _Cache) -> torch.Tensor:
+    def _block_var(
+        self, kub: torch.Tensor, mean: torch.Tensor, var: VarMode, cache: FactorCache
+    ) -> torch.Tensor:
         """Variance (m,) of a block of unit kernels kub (m, N) whose posterior means are mean (m,):
         exact (float64) for the rows where mu + Z sigma <= 0 is possible; the other rows get the
         prior variance ("screen") or float32 solves ("fast"). Each row is solved once."""
@@ -893,7 +406,7 @@ class GPIS:
         return v
 
     @staticmethod
-    def _solve_var(ku: torch.Tensor, cache: _Cache, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    def _solve_var(ku: torch.Tensor, cache: FactorCache, dtype: torch.dtype = torch.float64) -> torch.Tensor:
         """Latent variance s2 - s2^2 ||L^-1 k_u||^2 for unit kernels ku (m, N) -> (m,), float64
         out (k = s2 k_u); the solves in ``dtype``."""
         s2 = cache.outputscale
