@@ -38,3 +38,17 @@ def test_run_config_estimator_true_is_a_name():
     from online_gpis.experiments.run import make_config
 
     assert make_config("point", "gpis", 0, ["estimator=true"]).estimator == "true"
+
+
+def test_neutral_fields_are_declared_on_the_configs():
+    """Which settings change a result is declared on the fields (``NEUTRAL``), nested sections
+    included; the table reads it from there."""
+    from online_gpis.config import is_neutral, neutral_keys
+    from online_gpis.experiments.run import RunConfig
+
+    keys = neutral_keys(RunConfig)
+    assert keys == {"device", "figure", "threads", "video", "record", "recording", "surface",
+                    "gpis.chunk_threads", "gpis.fused_kernels"}
+    assert is_neutral("surface.resolution_m", keys) and is_neutral("recording", keys)
+    assert not is_neutral("gpis.zeta", keys) and not is_neutral("recordings", keys)
+    assert not is_neutral("mppi.samples", keys) and not is_neutral("env.link_mass_scale", keys)

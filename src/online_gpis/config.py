@@ -284,6 +284,32 @@ def dump_yaml(cfg: Any, path: str | Path) -> None:
         yaml.safe_dump(to_dict(cfg), f, sort_keys=False)
 
 
+#: field metadata of a setting that does not change what happens in a run, only how it is recorded
+#: or where it runs (threads, device, figures, recordings, added measurements):
+#: ``threads: int = field(default=1, metadata=NEUTRAL)``. Tables leave such settings out of a
+#: row's label (``online-gpis table``: trials that differ only in them are one row).
+NEUTRAL: types.MappingProxyType[str, bool] = types.MappingProxyType({"changes_result": False})
+
+
+def neutral_keys(cls: type) -> frozenset[str]:
+    """The dotted keys of ``cls``'s fields marked :data:`NEUTRAL`, nested config dataclasses
+    included (a marked nested section is one key: every key below it is neutral too)."""
+    out: set[str] = set()
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("changes_result", True) is False:
+            out.add(f.name)
+            continue
+        tp = _field_types(cls)[f.name]
+        if dataclasses.is_dataclass(tp):
+            out.update(f"{f.name}.{k}" for k in neutral_keys(tp))
+    return frozenset(out)
+
+
+def is_neutral(key: str, keys: frozenset[str]) -> bool:
+    """Whether dotted ``key`` is one of ``keys`` (:func:`neutral_keys`) or lies below one."""
+    return any(key == k or key.startswith(k + ".") for k in keys)
+
+
 def check(cond: bool, message: str) -> None:
     """Raise :class:`ConfigError` with ``message`` unless ``cond``; for ``__post_init__``."""
     if not cond:

@@ -34,7 +34,7 @@ import torch
 
 from online_gpis.baselines.partial_sdf import PartialSDFConfig
 from online_gpis.baselines.tampc import TAMPCConfig
-from online_gpis.config import ConfigError, apply_overrides, check, to_dict
+from online_gpis.config import NEUTRAL, ConfigError, apply_overrides, check, to_dict
 from online_gpis.control.base import Controller
 from online_gpis.control.gpis_mppi import CostConfig
 from online_gpis.control.mppi import MPPIConfig
@@ -75,17 +75,18 @@ class RunConfig:
     estimator: str = "true"
     #: the CDCPD2 rope tracker's settings (estimator "cdcpd"; ``--set cdcpd.tracker.zeta=...``)
     cdcpd: RopeTrackingConfig = field(default_factory=RopeTrackingConfig)
+    # --- settings marked NEUTRAL change how a run is recorded or where it runs, not what happens
     #: torch CPU threads (1 is fastest for these small ops on few cores)
-    threads: int = 1
-    device: str = "cpu"
-    figure: bool = True
+    threads: int = field(default=1, metadata=NEUTRAL)
+    device: str = field(default="cpu", metadata=NEUTRAL)
+    figure: bool = field(default=True, metadata=NEUTRAL)
     #: write media/episode.mp4 (tasks that can render; costs a render per step)
-    video: bool = False
+    video: bool = field(default=False, metadata=NEUTRAL)
     #: surface recovery against the task's true obstacles (summary.json "surface")
-    surface: SurfaceConfig = field(default_factory=SurfaceConfig)
+    surface: SurfaceConfig = field(default_factory=SurfaceConfig, metadata=NEUTRAL)
     #: "rerun": write episode.rrd (pip install online-gpis[viz]); always "none" in sweeps
-    record: Literal["none", "rerun"] = "none"
-    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    record: Literal["none", "rerun"] = field(default="none", metadata=NEUTRAL)
+    recording: RecordingConfig = field(default_factory=RecordingConfig, metadata=NEUTRAL)
 
     def __post_init__(self) -> None:
         check(self.task in runnable_tasks(), f"unknown task {self.task!r}; known: {list(runnable_tasks())}")

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from online_gpis.config import is_neutral, neutral_keys
 from online_gpis.experiments.paper import PAPER_TRIALS, order_key, paper_result
 from online_gpis.experiments.records import (
     FILES_KEY,
@@ -473,10 +474,12 @@ def _default_estimator(task: str) -> str | None:
     return _DEFAULT_ESTIMATOR[task]
 
 
-#: run options that change how a run is recorded or where it runs, not what happens in it
-_NEUTRAL_KEYS = frozenset(
-    {"figure", "video", "device", "threads", "gpis.chunk_threads", "gpis.fused_kernels"}
-)
+def _neutral() -> frozenset[str]:
+    """The run options that change how a run is recorded or where it runs, not what happens in
+    it: the fields the run configuration marks :data:`~online_gpis.config.NEUTRAL`."""
+    from online_gpis.experiments.run import RunConfig
+
+    return neutral_keys(RunConfig)
 
 
 def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -519,8 +522,6 @@ def _value_text(key: str, v: Any) -> str:
 
 #: identity keys of a run's config: never part of a row's label
 _IDENTITY_KEYS = frozenset({"task", "method", "seed", "estimator"})
-#: config sections that only add measurements or recordings to a run, not change it
-_NEUTRAL_PREFIXES = ("record", "recording.", "surface.")
 
 
 def config_variant(trial: Path, row: dict[str, Any]) -> str | None:
@@ -539,8 +540,9 @@ def config_variant(trial: Path, row: dict[str, Any]) -> str | None:
         return None
     typed = {o.split("=", 1)[0].strip(): o for o in _overrides(row)}
     parts = []
+    neutral = _neutral()
     for key, v in sorted(_flat(conf).items()):
-        if key in _IDENTITY_KEYS or key in _NEUTRAL_KEYS or key.startswith(_NEUTRAL_PREFIXES):
+        if key in _IDENTITY_KEYS or is_neutral(key, neutral):
             continue
         if key in default:
             if v == default[key]:
@@ -562,16 +564,18 @@ def row_variant(row: dict[str, Any]) -> str:
     kept as the row's ``variant``); otherwise (rows of older trials.csv files) the state
     estimator where it is not the task's default (``state=true`` is a rope run on the
     simulator's state), then the sweep's other ``--set`` overrides, sorted (those that only
-    change the recording or the hardware, :data:`_NEUTRAL_KEYS`, left out)."""
+    change the recording or the hardware, the run configuration's
+    :data:`~online_gpis.config.NEUTRAL` fields, left out)."""
     if "variant" in row:
         return str(row["variant"] or "")
     parts = []
     est = row.get("estimator")
     if est and est != _default_estimator(str(row.get("task"))):
         parts.append(f"state={est}")
+    neutral = _neutral()
     for o in sorted(_overrides(row)):
         key = o.split("=", 1)[0].strip()
-        if key != "estimator" and key not in _NEUTRAL_KEYS:
+        if key != "estimator" and not is_neutral(key, neutral):
             parts.append(o)
     return ", ".join(parts)
 

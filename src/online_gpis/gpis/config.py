@@ -9,12 +9,12 @@ recorded ``config.json`` keeps its meaning.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import torch
 
-from online_gpis.config import check
+from online_gpis.config import NEUTRAL, check
 from online_gpis.gpis.kernels import SUPPORTED_NU
 
 
@@ -103,12 +103,12 @@ class GPISConfig:
     recheck_elems: int = 1 << 21
     #: threads for the query's elementwise chunk loops of the speed paths (0: leave the caller's
     #: setting; 1 avoids the thread overhead of small ops when the caller uses 2)
-    chunk_threads: int = 0
+    chunk_threads: int = field(default=0, metadata=NEUTRAL)
     #: on CPU, the speed paths' float32 mean pass and float64 mean rechecks run in a compiled
     #: one-pass loop (gpis/fused.py: built on first use with the system's C compiler; the same
     #: arithmetic, so the same error bound) when it is available; False, or no compiler: torch's
     #: eager chunks. Threads: chunk_threads, or torch's setting when 0
-    fused_kernels: bool = True
+    fused_kernels: bool = field(default=True, metadata=NEUTRAL)
     #: how float64 kernel matrices are built: the Gram matrix K of each factorisation and the
     #: kernel rows of the speed paths' exact variance solves. "matmul": torch, from the matmul
     #: form of the squared distances (errors ~1e-16 |x - c|^2 / l^2 in a^2, ~3e-8 in k at
