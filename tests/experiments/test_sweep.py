@@ -455,25 +455,36 @@ def test_retry_errors_reruns_only_error_trials(tmp_path: Path) -> None:
     assert not list(tmp_path.glob("*/*/.tmp-*"))
 
 
-def _validated_trial(spec: TrialSpec, out_dir: Path) -> dict:
-    return _write_trial(spec, out_dir)
+class _Validated:
+    """A TrialRunner that refuses seed 2 in its grid check."""
+
+    def run(self, spec: TrialSpec, out_dir: Path) -> dict:
+        return _write_trial(spec, out_dir)
+
+    def validate(self, trials, devices: bool = True) -> None:
+        if any(t.seed == 2 for t in trials):
+            raise ConfigError("seed 2 is refused")
 
 
-def _refuse_seed_2(trials, devices: bool = True) -> None:
-    if any(t.seed == 2 for t in trials):
-        raise ConfigError("seed 2 is refused")
-
-
-_validated_trial.validate = _refuse_seed_2  # type: ignore[attr-defined]
+_validated_trial = _Validated()
+NOT_A_RUNNER = 3
 
 
 def test_grid_is_validated_before_anything_is_written(tmp_path: Path) -> None:
+    from online_gpis.experiments.run import run_trial
+    from online_gpis.experiments.sweep import TrialRunner
+
+    assert isinstance(_validated_trial, TrialRunner) and not callable(_validated_trial)
+    assert isinstance(run_trial, TrialRunner)  # the default runner checks its grid too
+    assert isinstance(resolve_trial_fn("test_sweep:_validated_trial"), _Validated)
     out = tmp_path / "res"
     with pytest.raises(ConfigError, match="seed 2 is refused"):
         run_sweep(make_trials(["a"], ["m"], 3), out, trial_fn=_validated_trial, progress=False)
     assert not out.exists()
     run_sweep(make_trials(["a"], ["m"], 2), out, trial_fn=_validated_trial, progress=False)
     assert len(collect(out)) == 2
+    with pytest.raises(TypeError, match="neither a TrialRunner nor callable"):
+        resolve_trial_fn("test_sweep:NOT_A_RUNNER")
 
 
 def test_a_second_sweep_on_a_locked_folder(tmp_path: Path) -> None:

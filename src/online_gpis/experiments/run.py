@@ -620,11 +620,22 @@ def _run_bound(
     return summary
 
 
-def run_trial(spec: Any, out_dir: Path) -> dict[str, Any]:
-    """Sweep entry point: ``spec`` has task, method, seed and overrides."""
-    cfg = make_config(spec.task, spec.method, spec.seed, tuple(getattr(spec, "overrides", ())))
-    return run_episode(replace(cfg, record="none"), out_dir, progress=False)  # no recordings in sweeps
+class EpisodeTrials:
+    """The sweeps' trial runner (an :class:`~online_gpis.experiments.sweep.TrialRunner`): one
+    episode per trial, its config from the trial's task, method, seed and overrides, with no
+    recording; the whole grid is checked by :func:`validate_trials` before anything starts.
+    Calling it is :meth:`run`."""
+
+    def run(self, spec: Any, out_dir: Path) -> dict[str, Any]:
+        cfg = make_config(spec.task, spec.method, spec.seed, tuple(getattr(spec, "overrides", ())))
+        return run_episode(replace(cfg, record="none"), out_dir, progress=False)  # sweeps never record
+
+    def validate(self, trials: Any, devices: bool = True) -> None:
+        validate_trials(trials, devices=devices)
+
+    def __call__(self, spec: Any, out_dir: Path) -> dict[str, Any]:
+        return self.run(spec, out_dir)
 
 
-#: the sweep checks its whole grid with this before any trial starts (``run_sweep``)
-run_trial.validate = validate_trials  # type: ignore[attr-defined]
+#: the sweeps' default (``DEFAULT_TRIAL_FN``; the name their records carry)
+run_trial = EpisodeTrials()

@@ -21,7 +21,7 @@ The sweep writes only into a folder of its own: ``out`` must be new, empty, or a
 there are overwritten only when they are the sweep's own (they start as ours do).
 
 Before any trial starts (and before anything is written) the whole grid is validated when the
-trial function has a ``validate(trials, devices=...)`` attribute (the default runner's checks
+trial function is a :class:`TrialRunner` (its ``validate(trials, devices=...)``; the default runner's checks
 every (task, method, overrides) cell: config, device, layout, env options, controller). A
 resume redoes damaged trials (``summary.json`` unreadable or a record file that does not match
 the size and SHA-256 listed in it, see :func:`online_gpis.experiments.table.load_trial`),
@@ -56,7 +56,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from online_gpis.config import ConfigError
 from online_gpis.experiments.executors import EXECUTORS, make_executor
@@ -73,6 +73,21 @@ from online_gpis.experiments.records import (
 from online_gpis.experiments.table import DamagedTrial, collect, load_trial
 
 TrialFn = Callable[["TrialSpec", Path], dict]
+
+
+@runtime_checkable
+class TrialRunner(Protocol):
+    """What a sweep runs its trials with (the default: ``online_gpis.experiments.run:run_trial``).
+
+    ``run`` makes one trial in its (fresh, temporary) folder and returns its summary (at least
+    ``success`` and ``steps``); ``validate`` checks the whole grid before any trial starts or
+    anything is written (raise ``ConfigError`` naming the cell). A plain callable
+    ``fn(spec, out_dir) -> dict`` is a runner with no validation.
+    """
+
+    def run(self, spec: TrialSpec, out_dir: Path) -> dict[str, Any]: ...
+
+    def validate(self, trials: Sequence[TrialSpec], devices: bool = True) -> None: ...
 
 
 class SweepBusy(ConfigError, RuntimeError):
@@ -164,9 +179,10 @@ def make_trials(
 
 
 # --------------------------------------------------------------------------- helpers
-def resolve_trial_fn(trial_fn: str | TrialFn) -> TrialFn:
-    """A callable from ``"package.module:function"`` (imported now) or a callable itself."""
-    if callable(trial_fn):
+def resolve_trial_fn(trial_fn: str | TrialFn | TrialRunner) -> TrialFn | TrialRunner:
+    """A :class:`TrialRunner` or a callable from ``"package.module:name"`` (imported now), or
+    the runner or callable itself."""
+    if isinstance(trial_fn, TrialRunner) or callable(trial_fn):
         return trial_fn
     if not isinstance(trial_fn, str) or ":" not in trial_fn:
         raise ValueError(f"trial_fn must be a callable or 'module:function', got {trial_fn!r}")
@@ -174,12 +190,17 @@ def resolve_trial_fn(trial_fn: str | TrialFn) -> TrialFn:
     obj: Any = importlib.import_module(mod_name)
     for part in attr.split("."):
         obj = getattr(obj, part)
-    if not callable(obj):
-        raise TypeError(f"{trial_fn} is not callable")
+    if not (isinstance(obj, TrialRunner) or callable(obj)):
+        raise TypeError(f"{trial_fn} is neither a TrialRunner nor callable")
     return obj
 
 
-def _describe_fn(trial_fn: str | TrialFn) -> str:
+def _run_with(fn: TrialFn | TrialRunner) -> TrialFn:
+    """The function that makes one trial: a runner's ``run``, or the callable itself."""
+    return fn.run if isinstance(fn, TrialRunner) else fn
+
+
+def _describe_fn(trial_fn: str | TrialFn | TrialRunner) -> str:
     if isinstance(trial_fn, str):
         return trial_fn
     return f"{getattr(trial_fn, '__module__', '?')}:{getattr(trial_fn, '__qualname__', '?')}"
@@ -205,7 +226,7 @@ def _keeps(summary: dict[str, Any] | None, retry_errors: bool) -> bool:
 
 # --------------------------------------------------------------------------- one trial
 def execute_trial(
-    spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn, retry_errors: bool = False
+    spec: TrialSpec, out: str | Path, trial_fn: str | TrialFn | TrialRunner, retry_errors: bool = False
 ) -> dict[str, Any]:
     """Run one trial into ``out/<spec.key>`` atomically; return its summary.
 
@@ -239,8 +260,7 @@ def execute_trial(
     summary: dict[str, Any] = {}
     t0 = time.perf_counter()
     try:
-        fn = resolve_trial_fn(trial_fn)
-        result = fn(spec, tmp)
+        result = _run_with(resolve_trial_fn(trial_fn))(spec, tmp)
         if not isinstance(result, dict):
             raise TypeError(f"trial_fn returned {type(result).__name__}, expected a dict")
         missing = [k for k in REQUIRED_KEYS if k not in result]
@@ -471,7 +491,7 @@ def _check_trials(trials: Sequence[TrialSpec], out: Path) -> None:
 def run_sweep(
     trials: Sequence[TrialSpec],
     out: str | Path,
-    trial_fn: str | TrialFn = DEFAULT_TRIAL_FN,
+    trial_fn: str | TrialFn | TrialRunner = DEFAULT_TRIAL_FN,
     executor: str = "local",
     workers: int = 1,
     address: str | None = None,
@@ -482,8 +502,8 @@ def run_sweep(
 ) -> list[dict[str, Any]]:
     """Run every unfinished trial of ``trials`` into ``out``; return all their summaries.
 
-    Nothing is written until the arguments and, when the trial function has a ``validate``
-    attribute, the whole grid have been checked (``validate(trials, devices=executor != "ray")``:
+    Nothing is written until the arguments and, when the trial function is a
+    :class:`TrialRunner`, the whole grid have been checked (``validate(trials, devices=executor != "ray")``:
     a Ray cluster's workers may have devices this machine lacks).
 
     Args:
@@ -521,9 +541,8 @@ def run_sweep(
     for t in trials:
         if not isinstance(t, TrialSpec):
             raise TypeError(f"expected TrialSpec, got {t!r}")
-    validate = getattr(fn, "validate", None)
-    if callable(validate):
-        validate(trials, devices=executor != "ray")
+    if isinstance(fn, TrialRunner):
+        fn.validate(trials, devices=executor != "ray")
     check_sweep_folder(out)  # a folder of someone else's: refused before anything is written
     if executor == "ray" and address is not None:
         check_ray_address(address)
