@@ -14,7 +14,11 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from online_gpis.control.base import Controller
+    from online_gpis.control.settings import ControlBinding, ControlSettings
 
 
 @dataclass(frozen=True)
@@ -38,7 +42,7 @@ class MethodSpec:
         if ":" not in self.entry_point:
             raise ValueError(f"method {self.name!r}: entry_point must be 'module:function'")
 
-    def make(self, cfg: Any, binding: Any) -> Any:
+    def make(self, cfg: ControlSettings, binding: ControlBinding) -> Controller:
         """Import the factory and build the controller."""
         module, name = self.entry_point.split(":")
         return getattr(importlib.import_module(module), name)(cfg, binding)

@@ -313,7 +313,7 @@ def render(cam: Camera, nodes: np.ndarray, radius: float = 0.01) -> Frame:
 
 def _binding() -> SimpleNamespace:
     rc = SimpleNamespace(n_links=M, link_length_m=LINK, rope_radius_m=0.01)
-    return SimpleNamespace(env=SimpleNamespace(config=rc))
+    return SimpleNamespace(object_model=rc)
 
 
 def test_estimator_is_registered_and_tracks_from_frames():
@@ -403,7 +403,8 @@ def test_tracks_the_rope_env_for_a_scripted_lift():
     env = RopeEnv()
     try:
         rc = env.config
-        est = make_cdcpd_estimator(SimpleNamespace(cdcpd=RopeTrackingConfig()), SimpleNamespace(env=env))
+        est = make_cdcpd_estimator(SimpleNamespace(cdcpd=RopeTrackingConfig()),
+                                   SimpleNamespace(object_model=env.config))
         obs, info = env.reset(seed=0)
 
         def sense(info: dict) -> Sensors:

@@ -19,7 +19,7 @@ import ctypes
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -29,6 +29,7 @@ from online_gpis.config import check
 from online_gpis.control.base import Controller
 from online_gpis.control.costs import collision_cost, component_trajectories, goal_cost
 from online_gpis.control.mppi import MPPIConfig, make_mppi
+from online_gpis.control.settings import ControlBinding, ControlSettings
 from online_gpis.gpis.data import check_point_cloud
 
 _TRILINEAR = r"""
@@ -307,7 +308,14 @@ class PartialSDFController(Controller):
         return u.detach()
 
 
-def make_partial_sdf(cfg: Any, binding: Any) -> PartialSDFController:
+class PartialSDFSettings(ControlSettings, Protocol):
+    """The run settings the partial-SDF factory reads: the common ones and its own section."""
+
+    @property
+    def partial_sdf(self) -> PartialSDFConfig: ...
+
+
+def make_partial_sdf(cfg: PartialSDFSettings, binding: ControlBinding) -> PartialSDFController:
     """The baseline for a run config and a bound task with a camera: the field and margin of
     ``cfg.partial_sdf`` (defaults: 2 cm voxels, the rope GPIS's voxel prior grid, and a 1 cm
     margin, the rope's radius; ``--set partial_sdf.margin_m=...``), MPPI ``cfg.mppi`` (the rope

@@ -5,16 +5,56 @@ Shapes: K samples, T horizon, n state components, g goals. Component trajectorie
 motion ``x_t - x_{t-1}`` exists for every ``t = 1..T``. Every function returns ``(K,)``.
 
     J(tau) = J_g + alpha J_o + J_c + beta J_e
+
+Their weights and the switches that define the methods are :class:`CostConfig`.
 """
 
 from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
 from online_gpis import native
+from online_gpis.config import check
+
+
+@dataclass(frozen=True)
+class CostConfig:
+    """Cost weights (Table II, peg column) and method switches."""
+
+    alpha: float = 0.003
+    beta: float = 0.6
+    eta: float = 1.0
+    c: float = 1000.0
+    r_g: float = 0.02
+    #: re-choose the exploration component every T_e steps
+    t_e: int = 1
+    #: False: the no-uncertainty ablation (no J_e, mean instead of mu + Z sigma)
+    use_uncertainty: bool = True
+    #: False: plain MPPI on the goal cost (no GPIS terms, no learning)
+    use_gpis: bool = True
+    #: variance of J_e: "all" (exact float64), "fast" (float32 solves, exact float64 wherever
+    #: the collision indicator can fire) or "local" (conditioned on the nearest training points:
+    #: an upper bound of the exact variance, error in docs/gpis.md); see GPIS.posterior
+    exploration_var: Literal["all", "fast", "local"] = "fast"
+    #: eq. 5's evaluation: "torch" (batched matmuls, the peg's default) or "compiled" (one pass per
+    #: (rollout point, obstacle point) pair on the CPU, costs.obstacle_cost(compiled=True): the
+    #: same sums to rounding, not bit-identical; tens of times faster at the rope's size)
+    obstacle_kernel: Literal["torch", "compiled"] = "torch"
+
+    def __post_init__(self) -> None:
+        check(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")
+        check(self.c >= 0, f"c must be >= 0, got {self.c}")
+        check(self.r_g > 0, f"r_g must be > 0, got {self.r_g}")
+        check(self.t_e >= 1, f"t_e must be >= 1, got {self.t_e}")
+        check(
+            self.obstacle_kernel in ("torch", "compiled"),
+            f"obstacle_kernel must be 'torch' or 'compiled', got {self.obstacle_kernel!r}",
+        )
 
 
 def component_trajectories(

@@ -18,14 +18,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Literal
 
 import torch
 
-from online_gpis.config import check
 from online_gpis.control.base import Controller
 from online_gpis.control.costs import (
+    CostConfig,
     collision_cost,
     component_trajectories,
     exploration_cost,
@@ -33,45 +31,11 @@ from online_gpis.control.costs import (
     obstacle_cost,
 )
 from online_gpis.control.mppi import MPPIConfig, make_mppi
+from online_gpis.control.settings import ControlBinding, ControlSettings
 from online_gpis.gpis.labels import VisualLabeller, clean_labels, dynamics_labels
 from online_gpis.gpis.model import GPIS
 from online_gpis.gpis.prior import VoxelGridPrior
 from online_gpis.perception import Frame
-
-
-@dataclass(frozen=True)
-class CostConfig:
-    """Cost weights (Table II, peg column) and method switches."""
-
-    alpha: float = 0.003
-    beta: float = 0.6
-    eta: float = 1.0
-    c: float = 1000.0
-    r_g: float = 0.02
-    #: re-choose the exploration component every T_e steps
-    t_e: int = 1
-    #: False: the no-uncertainty ablation (no J_e, mean instead of mu + Z sigma)
-    use_uncertainty: bool = True
-    #: False: plain MPPI on the goal cost (no GPIS terms, no learning)
-    use_gpis: bool = True
-    #: variance of J_e: "all" (exact float64), "fast" (float32 solves, exact float64 wherever
-    #: the collision indicator can fire) or "local" (conditioned on the nearest training points:
-    #: an upper bound of the exact variance, error in docs/gpis.md); see GPIS.posterior
-    exploration_var: Literal["all", "fast", "local"] = "fast"
-    #: eq. 5's evaluation: "torch" (batched matmuls, the peg's default) or "compiled" (one pass per
-    #: (rollout point, obstacle point) pair on the CPU, costs.obstacle_cost(compiled=True): the
-    #: same sums to rounding, not bit-identical; tens of times faster at the rope's size)
-    obstacle_kernel: Literal["torch", "compiled"] = "torch"
-
-    def __post_init__(self) -> None:
-        check(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")
-        check(self.c >= 0, f"c must be >= 0, got {self.c}")
-        check(self.r_g > 0, f"r_g must be > 0, got {self.r_g}")
-        check(self.t_e >= 1, f"t_e must be >= 1, got {self.t_e}")
-        check(
-            self.obstacle_kernel in ("torch", "compiled"),
-            f"obstacle_kernel must be 'torch' or 'compiled', got {self.obstacle_kernel!r}",
-        )
 
 
 class GPISMPPIController(Controller):
@@ -274,7 +238,7 @@ class GPISMPPIController(Controller):
         return k_t_nx.detach(), cost.reshape(-1).detach(), self.mppi.U.detach()
 
 
-def make_gpis_mppi(cfg: Any, binding: Any) -> GPISMPPIController:
+def make_gpis_mppi(cfg: ControlSettings, binding: ControlBinding) -> GPISMPPIController:
     """The controller of the GPIS methods (and plain MPPI) for a run config and a bound task.
 
     Uses ``cfg.gpis``, ``cfg.mppi``, ``cfg.cost`` and ``cfg.device``; from the binding the nominal

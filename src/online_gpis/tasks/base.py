@@ -8,15 +8,71 @@ no controller and no simulator.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
 
 if TYPE_CHECKING:
     from online_gpis.perception import Camera, Frame, Sensors
+
+
+class _Dtype(Protocol):
+    @property
+    def torch_dtype(self) -> torch.dtype: ...
+
+
+class _Uncertainty(Protocol):
+    @property
+    def use_uncertainty(self) -> bool: ...
+
+
+class _ToolError(Protocol):
+    @property
+    def default_error_scale(self) -> float: ...
+
+
+class TaskSettings(Protocol):
+    """What a room reads of the run configuration (``RunConfig`` has it all; the room is below
+    the experiments, so it types against this): the run's identity, its step budget and env
+    options, and three method settings that shape the binding or the figures: the dtype the
+    controller plans in (the dynamics are built in it), whether the figures draw ``mu + Z sigma``
+    or the mean, and TAMPC's error scale for the entries the model has no statistic for."""
+
+    @property
+    def task(self) -> str: ...
+
+    @property
+    def method(self) -> str: ...
+
+    @property
+    def seed(self) -> int: ...
+
+    @property
+    def max_steps(self) -> int: ...
+
+    @property
+    def layout(self) -> str | None: ...
+
+    @property
+    def env(self) -> Mapping[str, Any]: ...
+
+    @property
+    def estimator(self) -> str: ...
+
+    @property
+    def device(self) -> str: ...
+
+    @property
+    def mppi(self) -> _Dtype: ...
+
+    @property
+    def cost(self) -> _Uncertainty: ...
+
+    @property
+    def tampc(self) -> _ToolError: ...
 
 
 @dataclass
@@ -34,6 +90,8 @@ class TaskBinding:
         scene_cloud: (P, 3) the environment's point cloud P, with camera.
         render: ``render(env) -> Frame`` of the current scene, with camera (``None``: the
             step's frame was lost, a perturbation of the camera).
+        object_model: what the robot is told of the manipulated object, for its state
+            estimators (the rope: its ``RopeConfig``: links, link length, radius); ``None``.
         proprioception: ``proprioception(env, info) -> {name: array}``, what the robot reads of
             itself after a step (the rope: ``"tools"`` (2, 3)), the state estimators' channel
             besides the frame (:class:`~online_gpis.perception.Sensors`); ``None``: nothing.
@@ -55,6 +113,7 @@ class TaskBinding:
     scene_cloud: np.ndarray | None = None
     render: Callable[[Any], Frame | None] | None = None
     proprioception: Callable[[Any, dict[str, Any]], dict[str, np.ndarray]] | None = None
+    object_model: Any = None
     voxel_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     snapshot: Callable[[Any], np.ndarray] | None = None
     error_scale: torch.Tensor | None = None
@@ -89,7 +148,7 @@ class EpisodeRecord:
         success, steps: the outcome.
     """
 
-    cfg: Any
+    cfg: TaskSettings
     binding: TaskBinding
     states: np.ndarray
     estimates: np.ndarray

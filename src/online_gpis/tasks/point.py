@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from online_gpis.config import ConfigError, apply_overrides, check, from_dict
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskSettings
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def make_point_env(max_steps: int = 200, **overrides: Any) -> PointEnv:
     return PointEnv(cfg)
 
 
-def point_config(cfg: Any) -> PointConfig:
+def point_config(cfg: TaskSettings) -> PointConfig:
     """The env config of a run: ``cfg.env`` (``PointConfig`` fields, validated) with the run's
     step budget; raise :class:`ConfigError` naming the field."""
     env = dict(cfg.env)
@@ -124,13 +124,13 @@ def point_config(cfg: Any) -> PointConfig:
     return from_dict(PointConfig, {**env, "max_steps": cfg.max_steps}, _prefix="env.")
 
 
-def validate(cfg: Any) -> None:
+def validate(cfg: TaskSettings) -> None:
     """The run's env options (``--set env.<key>=...``) are ``PointConfig`` fields with valid
     values, before anything runs or is written."""
     point_config(cfg)
 
 
-def bind(cfg: Any) -> TaskBinding:
+def bind(cfg: TaskSettings) -> TaskBinding:
     """The point env; its nominal model is exact free-space motion."""
     env = PointEnv(point_config(cfg))
     return TaskBinding(

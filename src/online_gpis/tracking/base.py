@@ -63,5 +63,5 @@ class TrueState(StateEstimator):
 
 
 #: name -> "module:factory"; a factory is called as ``factory(cfg, binding) -> StateEstimator``
-def make_true_state(cfg: Any, binding: Any) -> TrueState:
+def make_true_state(cfg: object, binding: object) -> TrueState:
     return TrueState()

@@ -9,7 +9,6 @@ from :mod:`online_gpis.tracking.base`, never this registry, so the two do not im
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 from online_gpis.tracking.base import StateEstimator
 
@@ -29,7 +28,7 @@ def estimator_runs_on(name: str, task: str) -> bool:
     return task in ESTIMATOR_TASKS.get(name, (task,))
 
 
-def make_estimator(name: str, cfg: Any, binding: Any) -> StateEstimator:
+def make_estimator(name: str, cfg: object, binding: object) -> StateEstimator:
     """Build the estimator ``name`` for a run config and a bound task."""
     if name not in ESTIMATORS:
         raise ValueError(f"unknown state estimator {name!r}; known: {list(ESTIMATORS)}")

@@ -20,8 +20,9 @@ oracle, for comparison).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -176,10 +177,38 @@ class CDCPDEstimator(StateEstimator):
         return self._state(res.nodes, grippers)
 
 
-def make_cdcpd_estimator(cfg: Any, binding: Any) -> CDCPDEstimator:
-    """The estimator registry's factory: the rope model from the bound env's config and the
+class RopeModel(Protocol):
+    """What the tracker is told of the rope (the task's ``object_model``: ``RopeConfig``)."""
+
+    n_links: int
+    link_length_m: float
+    rope_radius_m: float
+
+    def hook_boxes(self) -> list[tuple[str, Sequence[float], Sequence[float]]]:
+        """(name, centre (3,), half sizes (3,)) of the hook's boxes (``obstacles="hook"`` only)."""
+        ...
+
+
+class TrackingSettings(Protocol):
+    """The run settings the tracker's factory reads."""
+
+    @property
+    def cdcpd(self) -> RopeTrackingConfig: ...
+
+
+class TrackedTask(Protocol):
+    """What the tracker's factory reads of the bound task: the manipulated object's model."""
+
+    @property
+    def object_model(self) -> RopeModel | None: ...
+
+
+def make_cdcpd_estimator(cfg: TrackingSettings, binding: TrackedTask) -> CDCPDEstimator:
+    """The estimator registry's factory: the rope model from the task's ``object_model`` and the
     tracker's settings from the run config's ``cdcpd`` section (a :class:`RopeTrackingConfig`)."""
-    rc = binding.env.config
+    rc = binding.object_model
+    if rc is None:
+        raise ValueError("the rope tracker needs the task's object model (TaskBinding.object_model)")
     tcfg = cfg.cdcpd
     if not isinstance(tcfg, RopeTrackingConfig):
         raise TypeError(f"cfg.cdcpd must be a RopeTrackingConfig, got {type(tcfg).__name__}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 from pytorch_mppi import MPPI
@@ -16,6 +16,7 @@ from online_gpis.baselines.tampc.costs import goal_cost, is_stuck, select_trap, 
 from online_gpis.baselines.tampc.residual_gp import ResidualGP
 from online_gpis.control.base import Controller
 from online_gpis.control.mppi import MPPIConfig, make_mppi
+from online_gpis.control.settings import ControlBinding, ControlSettings
 
 
 class TAMPC(Controller):
@@ -428,7 +429,14 @@ def error_scale_of(
     return torch.where(e > 0, e, fallback)
 
 
-def make_tampc(cfg: Any, binding: Any, tampc_cfg: TAMPCConfig | None = None) -> TAMPC:
+class TAMPCSettings(ControlSettings, Protocol):
+    """The run settings TAMPC's factory reads: the common ones and its own section."""
+
+    @property
+    def tampc(self) -> TAMPCConfig: ...
+
+
+def make_tampc(cfg: TAMPCSettings, binding: ControlBinding, tampc_cfg: TAMPCConfig | None = None) -> TAMPC:
     """TAMPC for a run config and a bound task.
 
     Args:

@@ -19,22 +19,21 @@ from __future__ import annotations
 import re
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 from online_gpis.config import ConfigError
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskSettings
 from online_gpis.tasks.peg import room as peg_room
 
 TASK_ID = "peg-random"
 
 
-def layout_seed(cfg: Any) -> int:
+def layout_seed(cfg: TaskSettings) -> int:
     """The generator seed of the run's board: ``env.layout_seed``, or the run's seed."""
     seed = dict(cfg.env).get("layout_seed")
     return cfg.seed if seed is None else seed
 
 
-def validate(cfg: Any) -> None:
+def validate(cfg: TaskSettings) -> None:
     """``env.layout_seed`` is empty or a non-negative integer; the other env options are the
     peg room's (``PegConfig`` fields)."""
     seed = layout_seed(cfg)
@@ -44,14 +43,14 @@ def validate(cfg: Any) -> None:
     peg_room.check_env_options(rest, cfg.max_steps)
 
 
-def board(cfg: Any) -> str:
+def board(cfg: TaskSettings) -> str:
     """The layout the run plays on: its ``--layout`` file, else ``peg-random-<layout seed>``."""
     from online_gpis.tasks.peg.random_layout import layout_name
 
     return cfg.layout if cfg.layout is not None else layout_name(layout_seed(cfg))
 
 
-def bind(cfg: Any) -> TaskBinding:
+def bind(cfg: TaskSettings) -> TaskBinding:
     """The peg room's binding on the run's board (:func:`board`)."""
     validate(cfg)
     env = {k: v for k, v in dict(cfg.env).items() if k != "layout_seed"}  # the rest: PegConfig's

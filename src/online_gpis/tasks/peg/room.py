@@ -13,7 +13,7 @@ from typing import Any
 import torch
 
 from online_gpis.config import ConfigError, from_dict
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskSettings
 
 #: the board of each peg task (its shipped layout; the task registry's ``kwargs`` say the same,
 #: tests/experiments/test_registry.py checks it): the room builds its env without the registry
@@ -33,12 +33,12 @@ def check_env_options(env: dict[str, Any], max_steps: int) -> None:
     from_dict(PegConfig, {**env, "max_steps": max_steps}, _prefix="env.")
 
 
-def validate(cfg: Any) -> None:
+def validate(cfg: TaskSettings) -> None:
     """The run's env options, before anything runs or is written (:func:`check_env_options`)."""
     check_env_options(dict(cfg.env), cfg.max_steps)
 
 
-def bind(cfg: Any) -> TaskBinding:
+def bind(cfg: TaskSettings) -> TaskBinding:
     """The PyBullet env of ``cfg.task`` (or ``cfg.layout``) and the shipped free-space MLP."""
     from online_gpis.dynamics.peg import load_peg_dynamics
     from online_gpis.tasks.peg.env import make_peg_env

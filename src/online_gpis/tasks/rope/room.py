@@ -19,7 +19,7 @@ import torch
 
 from online_gpis.config import ConfigError, from_dict
 from online_gpis.perception import Frame
-from online_gpis.tasks.base import EpisodeRecord, TaskBinding
+from online_gpis.tasks.base import EpisodeRecord, TaskBinding, TaskSettings
 from online_gpis.tasks.rope.config import RopeConfig
 
 #: per estimator, how much larger the rope MLP's free-space one-step error on the links reads
@@ -52,17 +52,17 @@ def error_scale(model: Any, estimator: str, nx: int, n_links: int, tool_error: f
     return e
 
 
-def rope_config(cfg: Any) -> RopeConfig:
+def rope_config(cfg: TaskSettings) -> RopeConfig:
     """The env config of a run: ``cfg.env`` (validated) with the run's step budget."""
     return from_dict(RopeConfig, {**dict(cfg.env), "max_steps": cfg.max_steps}, _prefix="env.")
 
 
-def validate(cfg: Any) -> None:
+def validate(cfg: TaskSettings) -> None:
     """Check the run's env options (``--set env.<key>=...``) without building the scene."""
     rope_config(cfg)
 
 
-def bind(cfg: Any) -> TaskBinding:
+def bind(cfg: TaskSettings) -> TaskBinding:
     """The MuJoCo rope env and the shipped rope MLP."""
     from online_gpis.dynamics.rope import link_components, load_rope_dynamics
     from online_gpis.tasks.rope.env import RopeEnv
@@ -83,7 +83,7 @@ def bind(cfg: Any) -> TaskBinding:
     return TaskBinding(
         env, model.predict, link_components, torch.tensor([rc.centre_link]), nx=env.nx, nu=env.nu,
         camera=env.camera, scene_depth=env.scene_depth, scene_cloud=env.scene_cloud, render=render,
-        proprioception=proprioception,
+        proprioception=proprioception, object_model=rc,
         voxel_bounds=(tuple(rc.cloud_low), tuple(rc.cloud_high)), snapshot=snapshot,
         error_scale=(
             error_scale(model, cfg.estimator, env.nx, rc.n_links, cfg.tampc.default_error_scale)
