@@ -97,18 +97,8 @@ def test_dynamics_label_errors():
         dynamics_labels(z, z, z, delta=0.0)
 
 
-def _camera():
-    # camera at (0, 0, 2) looking down (-z world); image 100 x 80, f = 100 px, centre (50, 40)
-    k = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
-    r = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # world -> camera
-    e = np.eye(4)
-    e[:3, :3] = r
-    e[:3, 3] = -r @ np.array([0.0, 0.0, 2.0])
-    return Camera(k, e, width=100, height=80)
-
-
-def test_visibility_and_contact():
-    cam = _camera()
+def test_visibility_and_contact(down_camera):
+    cam = down_camera
     depth = np.full((80, 100), 2.0)  # the floor z = 0 everywhere
     depth[:, :50] = 1.5  # a 0.5 m tall block on the left half of the image (world x < 0)
     cloud = np.array([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.5]])
@@ -153,8 +143,8 @@ def test_labeller_validation():
         VisualLabeller(cam, np.ones((80, 100)), np.zeros((1, 3)), 0.0)
 
 
-def test_visibility_is_the_papers_scene_test_and_frame_is_an_option():
-    cam = _camera()
+def test_visibility_is_the_papers_scene_test_and_frame_is_an_option(down_camera):
+    cam = down_camera
     depth = np.full((80, 100), 2.0)  # D: the floor
     pts = np.array([[0.2, 0.1, 1.0], [-0.2, -0.1, 1.0]])  # both in front of D
     now = depth.copy()
@@ -180,8 +170,8 @@ def test_visibility_is_the_papers_scene_test_and_frame_is_an_option():
     np.testing.assert_allclose(pts_obj, [[0.205, 0.095, 1.0]], atol=1e-9)
 
 
-def test_contact_from_the_surface_subtracts_the_component_radius():
-    cam = _camera()
+def test_contact_from_the_surface_subtracts_the_component_radius(down_camera):
+    cam = down_camera
     depth = np.full((80, 100), 2.0)
     cloud = np.array([[0.0, 0.0, 1.0]])
     pts = np.array([[0.0, 0.0, 1.015], [0.0, 0.0, 1.025]])  # 1.5 and 2.5 cm from P

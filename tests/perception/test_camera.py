@@ -6,18 +6,8 @@ import pytest
 from online_gpis.perception import Camera, Frame, Sensors, look_at_camera
 
 
-def _camera():
-    # camera at (0, 0, 2) looking down (-z world); image 100 x 80, f = 100 px, centre (50, 40)
-    k = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
-    r = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # world -> camera
-    e = np.eye(4)
-    e[:3, :3] = r
-    e[:3, 3] = -r @ np.array([0.0, 0.0, 2.0])
-    return Camera(k, e, width=100, height=80)
-
-
-def test_projection_by_hand():
-    cam = _camera()
+def test_projection_by_hand(down_camera):
+    cam = down_camera
     u, v, z = cam.project(np.array([[0.0, 0.0, 0.0], [0.2, 0.1, 1.0]]))
     # first: straight below -> image centre at depth 2
     np.testing.assert_allclose([u[0], v[0], z[0]], [50, 40, 2])
@@ -48,23 +38,23 @@ def test_camera_validation():
         Camera(np.full((3, 3), np.nan), e, 10, 10)
 
 
-def test_unproject_inverts_project():
-    cam = _camera()
+def test_unproject_inverts_project(down_camera):
+    cam = down_camera
     p = np.array([[0.1, -0.2, 0.3], [-0.4, 0.25, 1.2], [0.0, 0.0, 0.0]])
     u, v, z = cam.project(p)
     np.testing.assert_allclose(cam.unproject(u, v, z), p, atol=1e-12)
 
 
-def test_origin_is_the_camera_centre():
-    np.testing.assert_allclose(_camera().origin, [0.0, 0.0, 2.0], atol=1e-15)
+def test_origin_is_the_camera_centre(down_camera):
+    np.testing.assert_allclose(down_camera.origin, [0.0, 0.0, 2.0], atol=1e-15)
     cam = look_at_camera(np.array([1.0, -2.0, 0.5]), np.array([0.0, 0.0, 0.3]), 45.0, 64, 48)
     np.testing.assert_allclose(cam.origin, [1.0, -2.0, 0.5], atol=1e-12)
 
 
-def test_back_projection_inverts_a_rendered_depth_image():
+def test_back_projection_inverts_a_rendered_depth_image(down_camera):
     """Every pixel of a flat floor 2 m below the camera lands on z = 0, at its pixel centre; the
     mask keeps a subset; non-finite or non-positive pixels are skipped."""
-    cam = _camera()
+    cam = down_camera
     depth = np.full((80, 100), 2.0)
     depth[0, 0], depth[0, 1], depth[0, 2] = np.inf, np.nan, 0.0
     pts = cam.back_project(depth)
@@ -101,8 +91,8 @@ def test_look_at_camera_sees_its_target_at_the_image_centre():
         look_at_camera(np.zeros(3), np.array([0.0, 0.0, -1.0]), 60.0, 32, 24)
 
 
-def test_frame_object_points_are_the_masked_pixels():
-    cam = _camera()
+def test_frame_object_points_are_the_masked_pixels(down_camera):
+    cam = down_camera
     depth = np.full((80, 100), 2.0)
     mask = np.zeros((80, 100), bool)
     mask[40, 50] = True
