@@ -23,7 +23,7 @@ trajectories that meet a box obstacle (labels in [-1, 1]) and queries spread lik
 around them.
 
 Rope (``bench_rope``; N 3,000, K 300 x T 25 x n 25 = 187,500 rollout points; Table II's rope
-GPIS: nu 0.5, zeta 0.75, voxel prior; the problem of ``benchmarks/rope_problem.py``) times the
+GPIS: nu 0.5, zeta 0.75, voxel prior; the problem of ``online_gpis.gpis.synthetic``) times the
 GPIS work of one control step as the controller does it, for today's defaults ("before") and
 the speed options (``ROPE_FAST``, "after"), interleaved in one process for each thread count:
 update (add 25 points + 3 Adam steps + refactor), the obstacle set O, the screened call on all
@@ -238,13 +238,9 @@ def _query_parts(g: GPIS, q: torch.Tensor, repeat: int) -> dict[str, float]:
 
 
 def bench_rope(threads: list[int], repeat: int, fast: dict) -> None:
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from rope_problem import make_rope_problem
 
     from online_gpis.control.costs import obstacle_cost
+    from online_gpis.gpis.synthetic import make_rope_problem
 
     p = make_rope_problem()
     x, y, traj, prior = p["x"], p["y"], p["traj"], p["prior"]

@@ -11,7 +11,7 @@ floor per Adam step is one float64 Cholesky (N^3 / 3 multiply-adds) plus one ``c
 autograd.
 
 ``--subset 750`` (the rope's ``GPISConfig.fit_subset``) instead measures, on the rope problem of
-``benchmarks/rope_problem.py`` at N = 3,000 (nu 0.5, voxel prior): one ``fit()`` (3 Adam steps +
+``online_gpis.gpis.synthetic`` at N = 3,000 (nu 0.5, voxel prior): one ``fit()`` (3 Adam steps +
 the refactor, which always uses all points) with and without the subset, in the same run; the
 subset NLL's gradient against the full one at the fitted hyperparameters (relative error of the
 gradient vector, cosine, over 10 random subsets); and the hyperparameters after 10 refits.
@@ -50,14 +50,10 @@ def _time_fit(backend: str, x: torch.Tensor, y: torch.Tensor, reps: int) -> tupl
 
 
 def subset_report(subset: int, reps: int) -> None:
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from rope_problem import make_rope_problem
 
     from online_gpis.gpis.mll import exact_mll_loss
     from online_gpis.gpis.model import _HyperGP
+    from online_gpis.gpis.synthetic import make_rope_problem
 
     p = make_rope_problem()
     x, y, prior = p["x"], p["y"], p["prior"]

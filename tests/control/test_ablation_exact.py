@@ -1,15 +1,11 @@
 """The ablation's J_c set with a float32 mean (the rope's speed path) equals the float64 one."""
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from rope_problem import make_rope_problem  # noqa: E402
-
-from online_gpis.gpis.model import GPIS, GPISConfig  # noqa: E402
+from online_gpis.gpis.model import GPIS, GPISConfig
+from online_gpis.gpis.synthetic import make_rope_problem
 
 
 def test_ablation_sign_of_the_mean_is_exact_with_float32():

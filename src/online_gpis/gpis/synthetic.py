@@ -1,4 +1,4 @@
-"""A synthetic GPIS problem of the rope task's shape, for the benchmarks (not the MuJoCo task).
+"""A synthetic GPIS problem of the rope task's shape, for benchmarks and tests (not the MuJoCo task).
 
 Scene (metres): a floor (z = 0), a hook made of a pole (x = -0.15, y = 0, z in [0, 0.5]) and an
 arm along +x at z in [0.45, 0.49] that ends at x = 0.1. A rope of 25 links (0.5 m, along y,
