@@ -68,7 +68,7 @@ def plot_comparison(
     Solid bars are ours, hatched bars the paper's; missing values are left blank.
 
     Args:
-        rows: trial summaries (:func:`~online_gpis.experiments.table.collect`) or an already
+        rows: trial summaries (:func:`~online_gpis.experiments.collect.collect`) or an already
             aggregated table (:func:`~online_gpis.experiments.table.make_table`).
         path: image file to write (format from the suffix, e.g. ``.png``, ``.pdf``).
         confidence: interval coverage when ``rows`` are trial summaries.

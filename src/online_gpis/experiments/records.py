@@ -1,6 +1,6 @@
 """The run-folder format: what a trial's folder holds and how its records are written.
 
-A run folder (``experiments/run.py`` writes it, ``experiments/table.py`` reads and checks it)::
+A run folder (``experiments/run.py`` writes it, ``experiments/collect.py`` reads and checks it)::
 
     config.json    the resolved configuration, provenance (``provenance.py``), start time
     steps.csv      one row per control step

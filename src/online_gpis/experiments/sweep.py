@@ -24,7 +24,7 @@ Before any trial starts (and before anything is written) the whole grid is valid
 trial function is a :class:`TrialRunner` (its ``validate(trials, devices=...)``; the default runner's checks
 every (task, method, overrides) cell: config, device, layout, env options, controller). A
 resume redoes damaged trials (``summary.json`` unreadable or a record file that does not match
-the size and SHA-256 listed in it, see :func:`online_gpis.experiments.table.load_trial`),
+the size and SHA-256 listed in it, see :func:`online_gpis.experiments.collect.load_trial`),
 reporting each by path; trials that finished with status ``"error"`` are kept unless
 ``retry_errors=True`` (CLI: ``--retry-errors``).
 
@@ -59,6 +59,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 from online_gpis.config import ConfigError
+from online_gpis.experiments.collect import DamagedTrial, collect, load_trial
 from online_gpis.experiments.executors import EXECUTORS, make_executor
 from online_gpis.experiments.provenance import git_sha, versions
 from online_gpis.experiments.records import (
@@ -70,7 +71,6 @@ from online_gpis.experiments.records import (
     write_json,
     write_summary,
 )
-from online_gpis.experiments.table import DamagedTrial, collect, load_trial
 
 TrialFn = Callable[["TrialSpec", Path], dict]
 
@@ -212,7 +212,7 @@ def _now() -> str:
 
 def read_summary(trial_dir: Path) -> dict[str, Any] | None:
     """The trial's summary if it is finished and intact, else ``None`` (damaged counts as not
-    finished; :func:`online_gpis.experiments.table.load_trial` says what is wrong)."""
+    finished; :func:`online_gpis.experiments.collect.load_trial` says what is wrong)."""
     try:
         return load_trial(trial_dir)
     except DamagedTrial:
