@@ -33,6 +33,8 @@ def test_counts_come_from_the_trials_steps(tmp_path: Path, capsys: pytest.Captur
     assert s["trials"] == 2 and s["steps"] == steps == 6
     assert s["contact_per_episode"] == pytest.approx(contact / 2)
     assert s["visible_per_step"] == pytest.approx(visible / steps) and visible > 0
+    assert 0.0 <= s["free_steps_labelled_obstacle"] <= 1.0 and s["final_obstacles_median"] >= 0
+    assert s["link_error_m"] == 0.0  # the simulator's state: the estimate is the truth
     assert label_counts.label_counts(out, seeds=1)["trials"] == 1
     assert label_counts.main([str(out)]) == 0 and "2 trials, 6 steps" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="no finished trials"):
