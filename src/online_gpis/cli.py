@@ -162,8 +162,12 @@ def cmd_table(args: argparse.Namespace) -> int:
     print(write_table(out, rows))
     if args.surface:
         from online_gpis.experiments.surface import surface_table, trial_surfaces
+        from online_gpis.experiments.variants import config_variant
 
-        text = surface_table(trial_surfaces(args.results))
+        surfaces = trial_surfaces(args.results)
+        for t in surfaces:  # a row per variant, as in Table I
+            t["variant"] = config_variant(t["dir"], t) or ""
+        text = surface_table(surfaces)
         (out / "surface.md").write_text(text)
         print(text)
     return 0

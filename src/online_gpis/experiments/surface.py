@@ -85,7 +85,8 @@ def _phantom(region: dict[str, Any]) -> float | None:
 def trial_surfaces(sources: list[Any]) -> list[dict[str, Any]]:
     """Every finished trial's ``summary.json`` with a ``surface`` entry under the results
     folders ``sources`` (``<task>/<method>/seed-NNN/`` or run folders themselves), as
-    ``{"task", "method", "seed", "surface"}``; trials.csv sources carry no surface (skipped)."""
+    ``{"task", "method", "seed", "overrides", "dir", "surface"}``; trials.csv sources carry no
+    surface (skipped)."""
     import json
     from pathlib import Path
 
@@ -101,19 +102,22 @@ def trial_surfaces(sources: list[Any]) -> list[dict[str, Any]]:
             except (OSError, ValueError):
                 continue
             if isinstance(s, dict) and isinstance(s.get("surface"), dict):
-                out.append({k: s.get(k) for k in ("task", "method", "seed")} | {"surface": s["surface"]})
+                out.append({k: s.get(k) for k in ("task", "method", "seed", "overrides")}
+                           | {"dir": p.parent, "surface": s["surface"]})
     return out
 
 
 def surface_table(trials: list[dict[str, Any]]) -> str:
-    """Markdown: per (task, method), the median and interquartile range of the method's own
-    region's numbers (L for gpis, L0 for the ablation) over its trials."""
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    """Markdown: per (task, method, variant), the median and interquartile range of the method's
+    own region's numbers (L for gpis, L0 for the ablation) over its trials. ``variant`` is a
+    trial's row label as Table I prints it in brackets (``""``, the defaults, where absent)."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for t in trials:
-        groups.setdefault((str(t["task"]), str(t["method"])), []).append(t["surface"])
+        key = (str(t["task"]), str(t["method"]), str(t.get("variant") or ""))
+        groups.setdefault(key, []).append(t["surface"])
     head = "| task | method | trials | region | " + " | ".join(c[0] for c in SURFACE_COLUMNS) + " |"
     lines = [head, "|" + "---|" * 4 + "---:|" * len(SURFACE_COLUMNS)]
-    for (task, method), surfs in sorted(groups.items()):
+    for (task, method, variant), surfs in sorted(groups.items()):
         region = surfs[0].get("region", "L")
         cells = []
         for _, key, scale in SURFACE_COLUMNS:
@@ -128,7 +132,8 @@ def surface_table(trials: list[dict[str, Any]]) -> str:
                 continue
             q1, med, q3 = np.percentile(vals, [25, 50, 75])
             cells.append(f"{med:.2f} [{q1:.2f}, {q3:.2f}]")
-        lines.append(f"| {task} | {method} | {len(surfs)} | {region} | " + " | ".join(cells) + " |")
+        label = f"{method} [{variant}]" if variant else method
+        lines.append(f"| {task} | {label} | {len(surfs)} | {region} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n\nmedian [25th, 75th percentile] over the trials\n"
 
 
