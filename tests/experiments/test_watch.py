@@ -64,7 +64,9 @@ def test_table_surface_prints_median_and_iqr_per_row(tmp_path, capsys):
         run_episode(cfg, res / "point" / "gpis" / f"seed-{seed:03d}", progress=False)
     assert main(["table", str(res), "--surface"]) == 0
     out = capsys.readouterr().out
-    row = next(line for line in out.splitlines() if line.startswith("| point | gpis | 2 | L |"))
+    # labelled like Table I's row for these trials: their settings off the defaults in brackets
+    row = next(line for line in out.splitlines()
+               if line.startswith("| point | gpis [max_steps=15, mppi.samples=100] | 2 | L |"))
     assert row.count("[") >= 5 and (res / "surface.md").is_file()  # recall unseen: "-" (one wall, touched)
 
 
