@@ -85,7 +85,7 @@ def _phantom(region: dict[str, Any]) -> float | None:
 def trial_surfaces(sources: list[Any]) -> list[dict[str, Any]]:
     """Every finished trial's ``summary.json`` with a ``surface`` entry under the results
     folders ``sources`` (``<task>/<method>/seed-NNN/`` or run folders themselves), as
-    ``{"task", "method", "seed", "overrides", "dir", "surface"}``; trials.csv sources carry no
+    ``{"task", "method", "seed", "overrides", "estimator", "dir", "surface"}``; trials.csv sources carry no
     surface (skipped)."""
     import json
     from pathlib import Path
@@ -102,7 +102,7 @@ def trial_surfaces(sources: list[Any]) -> list[dict[str, Any]]:
             except (OSError, ValueError):
                 continue
             if isinstance(s, dict) and isinstance(s.get("surface"), dict):
-                out.append({k: s.get(k) for k in ("task", "method", "seed", "overrides")}
+                out.append({k: s.get(k) for k in ("task", "method", "seed", "overrides", "estimator")}
                            | {"dir": p.parent, "surface": s["surface"]})
     return out
 
