@@ -9,8 +9,9 @@ def test_git_sha_is_the_code_this_process_imported(monkeypatch):
     # the checkout moves on under a running sweep: the process still runs what it imported
     monkeypatch.setattr(provenance, "_read_git_sha", lambda: "f" * 40)
     assert provenance.git_sha() == first
-    monkeypatch.setattr(provenance, "_SHA", [])  # a fresh process reads it again
+    provenance.git_sha.cache_clear()  # a fresh process reads it again
     assert provenance.git_sha() == "f" * 40
+    provenance.git_sha.cache_clear()
 
 
 def test_versions_name_the_packages():

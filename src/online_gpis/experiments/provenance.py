@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import platform
 import subprocess
@@ -22,17 +23,12 @@ _VERSION_PACKAGES = (
 )
 
 
+@functools.cache
 def git_sha() -> str | None:
     """The commit of the code this process runs (``-dirty`` when its tracked files differed from
     it): read once, at the first call, and kept, since a process keeps the modules it imported
     while the checkout may move on under it (a long in-process sweep while the code is edited)."""
-    if not _SHA:
-        _SHA.append(_read_git_sha())
-    return _SHA[0]
-
-
-#: the process's answer of :func:`git_sha`, once read
-_SHA: list[str | None] = []
+    return _read_git_sha()
 
 
 def _read_git_sha() -> str | None:

@@ -15,8 +15,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import torch
 
+from online_gpis.perception import Sensors
+
 if TYPE_CHECKING:
-    from online_gpis.perception import Camera, Frame, Sensors
+    from online_gpis.perception import Camera, Frame
 
 
 class _Dtype(Protocol):
@@ -120,8 +122,6 @@ class TaskBinding:
 
     def sense(self, info: dict[str, Any]) -> Sensors:
         """What the robot senses now: the camera frame (``render``) and its proprioception."""
-        from online_gpis.perception import Sensors
-
         frame = self.render(self.env) if self.render is not None else None
         own = self.proprioception(self.env, info) if self.proprioception is not None else {}
         return Sensors(frame, own)
