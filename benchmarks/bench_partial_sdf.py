@@ -1,6 +1,7 @@
 """The rope's partial-SDF baseline: one planning step (K 3000 x T 150 MLP rollouts + the SDF
-cost), float32 rollouts against bfloat16-autocast rollouts, and grid_sample's field look-up
-against the compiled one, in the same run, with the flop floor.
+cost), float32 rollouts against bfloat16-autocast rollouts, grid_sample's field look-up
+against the compiled one, and autocast's bfloat16 MLP against the MLP's cached-weight path
+(the same bits), in the same run, with the flop floor.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_partial_sdf.py --plans 3 --threads 1
     OMP_NUM_THREADS=2 python benchmarks/bench_partial_sdf.py --plans 3 --threads 2
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from online_gpis.control.mppi import autocast_dynamics
+from online_gpis.dynamics.mlp import MLPDynamics
 from online_gpis.experiments.run import make_config
 from online_gpis.tasks.registry import task_room
 
@@ -53,8 +55,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"partial SDF, K {k} x T {t}, {args.threads} thread(s); MLP rollouts "
           f"{flops / 1e9:.0f} GFLOP per plan")
     results = {}
-    variants = [("none", False), ("bfloat16", False), ("bfloat16", True)]  # (rollouts, compiled look-up)
-    for mode, compiled in variants:
+    # (rollouts, compiled look-up, the MLP's cached bfloat16 path); "autocast" is torch's own
+    # bfloat16 path (weights cast on every call), "cached" MLPDynamics._bfloat16_net (same bits)
+    variants = [("none", False, False), ("bfloat16", False, False), ("bfloat16", True, False),
+                ("bfloat16", True, True)]
+    actions = {}
+    for mode, compiled, cached in variants:
+        for m in model.modules():
+            if isinstance(m, MLPDynamics):
+                m.cached_bfloat16 = cached
         cfg = make_config("rope", "partial-sdf", args.seed,
                           ["figure=false", f"mppi.rollout_autocast={mode}", *extra])
         ctl = METHODS["partial-sdf"].make(cfg, binding)
@@ -62,19 +71,28 @@ def main(argv: list[str] | None = None) -> int:
         ctl.reset(x0)
         ctl.command(x0)  # warm-up
         plan, roll = [], []
-        for _ in range(args.plans):
+        for i in range(args.plans):
+            torch.manual_seed(i)
             ctl.reset(x0)
-            ctl.command(x0)
+            actions[mode, compiled, cached, i] = ctl.command(x0)
             plan.append(ctl.diagnostics["plan_s"])
             roll.append(ctl.diagnostics["rollout_s"])
-        results[mode, compiled] = (float(np.median(plan)), float(np.median(roll)))
-        pl, ro = results[mode, compiled]
+        results[mode, compiled, cached] = (float(np.median(plan)), float(np.median(roll)))
+        pl, ro = results[mode, compiled, cached]
         look = "compiled" if compiled else "grid_sample"
-        print(f"  rollouts {mode:8s}, look-up {look:11s}: plan {pl:6.2f} s = rollouts {ro:6.2f} s "
+        name = mode if mode == "none" else f"{mode} ({'cached' if cached else 'autocast'})"
+        print(f"  rollouts {name:19s}, look-up {look:11s}: plan {pl:6.2f} s = rollouts {ro:6.2f} s "
               f"({flops / ro / 1e9:5.0f} GFLOP/s) + the rest {pl - ro:5.2f} s")
-    (p32, r32), (p16, r16), (pc, _) = (results[v] for v in variants)
+    for m in model.modules():
+        if isinstance(m, MLPDynamics):
+            m.cached_bfloat16 = True
+    (p32, r32), (p16, r16), (pc, rc), (pf, rf) = (results[v] for v in variants)
+    same = all(torch.equal(actions["bfloat16", True, False, i], actions["bfloat16", True, True, i])
+               for i in range(args.plans))
     print(f"  bfloat16 / float32: plan {p32 / p16:.2f}x faster, rollouts {r32 / r16:.2f}x faster; "
-          f"compiled look-up: plan {p16 / pc:.2f}x faster again ({p32 / pc:.2f}x in all)")
+          f"compiled look-up: plan {p16 / pc:.2f}x faster again; cached bfloat16 weights: plan "
+          f"{pc / pf:.2f}x, rollouts {rc / rf:.2f}x faster again, same actions: {same} "
+          f"({p32 / pf:.2f}x in all)")
 
     # the field look-up of one plan's K x T x n points: compiled loop against grid_sample
     import time

@@ -149,3 +149,29 @@ def test_cuda_matches_cpu():
     out = gpu.predict(X.cuda(), u.cuda())
     assert out.device.type == "cuda"
     torch.testing.assert_close(out.cpu(), ref)
+
+
+def test_bfloat16_path_equals_autocast_bit_for_bit_and_follows_weight_changes() -> None:
+    torch.manual_seed(0)
+    model = MLPDynamics(MLPConfig(nx=9, nu=3, hidden=(64, 48))).eval()
+    X, u = torch.randn(257, 9), torch.randn(257, 3)
+    h = (model._inputs(X, u) - model.in_low) / model.in_scale
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        generic = model.net(h)  # autocast's own casts and out-of-place activations
+        fast = model.forward_scaled(X, u)
+        assert fast.dtype == torch.bfloat16 and torch.equal(fast, generic)
+        # leading batch dimensions are kept
+        assert model.forward_scaled(X.reshape(1, 257, 9), u.reshape(1, 257, 3)).shape == (1, 257, 9)
+    # the cached bfloat16 weights follow an in-place change of the parameters (autocast's own
+    # cast cache lives for one context, so the reference is taken in a fresh one)
+    with torch.no_grad():
+        model.net[0].weight.mul_(1.5)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        changed = model.forward_scaled(X, u)
+        assert torch.equal(changed, model.net(h)) and not torch.equal(changed, fast)
+    # with autograd on, or outside autocast, the generic network runs (gradients reach the weights)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        model.forward_scaled(X, u).float().sum().backward()
+    assert model.net[0].weight.grad is not None
+    with torch.no_grad():
+        assert model.forward_scaled(X, u).dtype == torch.float32

@@ -119,6 +119,11 @@ def robust_min_max(
     return low, scale
 
 
+def _bfloat16_autocast(device_type: str) -> bool:
+    """Whether ``torch.autocast`` to bfloat16 is active for ``device_type``."""
+    return torch.is_autocast_enabled(device_type) and torch.get_autocast_dtype(device_type) == torch.bfloat16
+
+
 class MLPDynamics(nn.Module):
     """``X_next = X + dX(X, u)`` with an MLP on robust-min-max-scaled inputs and outputs.
 
@@ -145,6 +150,9 @@ class MLPDynamics(nn.Module):
             width = h
         layers.append(nn.Linear(width, config.nx))
         self.net = nn.Sequential(*layers)
+        #: under ``torch.autocast(bfloat16)`` without autograd, run :meth:`_bfloat16_net` (the
+        #: same bits as autocast's own path, faster); ``False`` keeps autocast's path (benchmarks)
+        self.cached_bfloat16 = True
         self.register_buffer("keep", torch.tensor(config.keep_inputs, dtype=torch.long))
         self.register_buffer("in_low", torch.zeros(n_in))
         self.register_buffer("in_scale", torch.ones(n_in))
@@ -176,7 +184,45 @@ class MLPDynamics(nn.Module):
 
     def forward_scaled(self, X: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Network output in scaled dX units (..., nx), for training losses."""
-        return self.net((self._inputs(X, u) - self.in_low) / self.in_scale)
+        h = (self._inputs(X, u) - self.in_low) / self.in_scale
+        if (self.cached_bfloat16 and h.dtype == torch.float32 and self.in_low.dtype == torch.float32
+                and _bfloat16_autocast(h.device.type) and not torch.is_grad_enabled()):
+            return self._bfloat16_net(h)
+        return self.net(h)
+
+    def _bfloat16_net(self, h: torch.Tensor) -> torch.Tensor:
+        """``self.net(h)`` as ``torch.autocast(dtype=bfloat16)`` computes it, bit for bit, faster.
+
+        Autocast casts each layer's weight and bias to bfloat16 on every call and LeakyReLU
+        allocates its output; here the casts are made once (cached until a parameter changes) and
+        the activations are applied in place. Same operations, same rounding: ``addmm`` of
+        bfloat16 operands with a bfloat16 bias is what autocast's ``linear`` dispatches to
+        (``tests/dynamics/test_mlp.py`` checks equality). Inference only (no autograd).
+
+        Args:
+            h: scaled inputs (..., n_in), float32.
+
+        Returns:
+            (..., nx) bfloat16, like the autocast network's output.
+        """
+        key = tuple((p.data_ptr(), p._version, p.device) for p in self.net.parameters())
+        cache = getattr(self, "_bf16_cache", None)
+        if cache is None or cache[0] != key:
+            layers = [
+                (m.weight.detach().to(torch.bfloat16).t().contiguous(), m.bias.detach().to(torch.bfloat16))
+                for m in self.net if isinstance(m, nn.Linear)
+            ]
+            slopes = [m.negative_slope for m in self.net if isinstance(m, nn.LeakyReLU)]
+            cache = (key, layers, slopes)
+            self._bf16_cache = cache
+        _, layers, slopes = cache
+        lead = h.shape[:-1]
+        x = h.reshape(-1, h.shape[-1]).to(torch.bfloat16)
+        for i, (w, b) in enumerate(layers):
+            x = torch.addmm(b, x, w)  # (B, width) bfloat16
+            if i < len(slopes):
+                torch.nn.functional.leaky_relu_(x, slopes[i])
+        return x.reshape(*lead, x.shape[-1])
 
     # ------------------------------------------------------------------ prediction
     def forward(self, X: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
