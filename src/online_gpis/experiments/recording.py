@@ -24,14 +24,15 @@ changed: a recorded run has the same steps as an unrecorded one). Needs the ``vi
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
-from online_gpis.config import ConfigError
-from online_gpis.experiments.surface import knows_obstacles, task_truth
+from online_gpis.config import ConfigError, check
+from online_gpis.experiments.surface import SurfaceSettings, knows_obstacles, task_truth
 from online_gpis.gpis.recovery import flat_numbers, grid_fields, grid_points
 from online_gpis.tasks.base import TaskBinding
 
@@ -82,11 +83,50 @@ def surface_mesh(
     return verts + origin, faces.astype(np.uint32)
 
 
+@dataclass(frozen=True)
+class RecordingConfig:
+    """Settings of ``record=rerun`` (``--set recording.<field>=...``).
+
+    Attributes:
+        mesh_every_k: the learned surface's mesh (marching cubes of mu + Z sigma, or of mu for
+            the ablation, at 0) every k control steps (and at the end).
+        mesh_resolution_m: its grid spacing (m); 0: the surface metric's (the task's).
+        rollouts: how many of MPPI's sampled rollouts to log per step (the lowest-cost ones).
+        images: log the camera's depth and segmentation images (tasks with a camera).
+    """
+
+    mesh_every_k: int = 5
+    mesh_resolution_m: float = 0.0
+    rollouts: int = 32
+    images: bool = True
+
+    def __post_init__(self) -> None:
+        check(self.mesh_every_k >= 1, f"recording.mesh_every_k must be >= 1, got {self.mesh_every_k}")
+        check(self.mesh_resolution_m >= 0, "recording.mesh_resolution_m must be >= 0")
+        check(self.rollouts >= 0, f"recording.rollouts must be >= 0, got {self.rollouts}")
+
+
+class RecordingSettings(SurfaceSettings, Protocol):
+    """The run settings the recording reads (fields of ``RunConfig``)."""
+
+    @property
+    def method(self) -> str: ...
+
+    @property
+    def seed(self) -> int: ...
+
+    @property
+    def record(self) -> str: ...
+
+    @property
+    def recording(self) -> RecordingConfig: ...
+
+
 class RerunRecorder:
     """Writes one episode to ``path`` (see the module doc). Built before the run folder exists
     (checks the extra); the file is opened at the first logged step."""
 
-    def __init__(self, cfg: Any, binding: TaskBinding, ctrl: Any, path: Path) -> None:
+    def __init__(self, cfg: RecordingSettings, binding: TaskBinding, ctrl: Any, path: Path) -> None:
         self.rr = import_rerun()
         self.cfg, self.binding, self.ctrl, self.path = cfg, binding, ctrl, Path(path)
         self.rec: Any = None

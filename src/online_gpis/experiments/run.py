@@ -39,8 +39,9 @@ from online_gpis.control.base import Controller
 from online_gpis.control.gpis_mppi import CostConfig
 from online_gpis.control.mppi import MPPIConfig
 from online_gpis.experiments.provenance import git_sha, versions
+from online_gpis.experiments.recording import RecordingConfig
 from online_gpis.experiments.records import STATUS_NAME, file_manifest, make_dir, write_json, write_summary
-from online_gpis.experiments.watch import EpisodeWatch, RecordingConfig, check_recording
+from online_gpis.experiments.watch import EpisodeWatch, check_recording
 from online_gpis.gpis.model import GPISConfig
 from online_gpis.gpis.recovery import SurfaceConfig
 from online_gpis.methods import METHODS

@@ -12,10 +12,11 @@ surface samples count as seen. The metric itself is ``online_gpis.gpis.recovery`
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from online_gpis.control.costs import CostConfig
 from online_gpis.gpis.recovery import SurfaceConfig, TrueObstacles, flat_numbers, surface_recovery
 from online_gpis.tasks.base import TaskBinding
 from online_gpis.tasks.registry import task_room
@@ -36,8 +37,21 @@ def task_truth(
     return fn(binding, np.asarray(states, dtype=np.float64), np.asarray(contacts, dtype=bool))
 
 
+class SurfaceSettings(Protocol):
+    """The run settings the surface-recovery metric reads (fields of ``RunConfig``)."""
+
+    @property
+    def task(self) -> str: ...
+
+    @property
+    def surface(self) -> SurfaceConfig: ...
+
+    @property
+    def cost(self) -> CostConfig: ...
+
+
 def measure(
-    cfg: Any, gpis: Any, binding: TaskBinding, states: np.ndarray, contacts: np.ndarray
+    cfg: SurfaceSettings, gpis: Any, binding: TaskBinding, states: np.ndarray, contacts: np.ndarray
 ) -> dict[str, Any] | None:
     """The surface-recovery numbers of ``gpis`` in a run of ``cfg`` (``None``: the metric is off,
     the task knows no obstacles or the method has no GPIS). ``region`` names the method's own

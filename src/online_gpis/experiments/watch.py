@@ -6,13 +6,12 @@ controller, so the trajectory is the same with it on or off (``tests/experiments
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from online_gpis.config import check
+from online_gpis.experiments.recording import RecordingSettings, RerunRecorder
 from online_gpis.experiments.surface import measure, step_columns
 from online_gpis.tasks.base import TaskBinding
 
@@ -29,6 +28,13 @@ def check_recording(record: str) -> None:
                           "(rerun-sdk, scikit-image)")
 
 
+class WatchSettings(RecordingSettings, Protocol):
+    """The run settings the watchers read (fields of ``RunConfig``)."""
+
+    @property
+    def figure(self) -> bool: ...
+
+
 class EpisodeWatch:
     """Per-step and end-of-episode observers of one run.
 
@@ -38,13 +44,11 @@ class EpisodeWatch:
         out: the run folder, or ``None`` (no recording without a folder).
     """
 
-    def __init__(self, cfg: Any, binding: TaskBinding, ctrl: Any, out: Path | None) -> None:
+    def __init__(self, cfg: WatchSettings, binding: TaskBinding, ctrl: Any, out: Path | None) -> None:
         self.cfg, self.binding, self.ctrl, self.out = cfg, binding, ctrl, out
         self.recorder = None
         self.record_s: list[float] = []
         if cfg.record == "rerun" and out is not None:
-            from online_gpis.experiments.recording import RerunRecorder
-
             self.recorder = RerunRecorder(cfg, binding, ctrl, out / "episode.rrd")
 
     def start(self, state: np.ndarray, estimate: np.ndarray, frame: Any) -> None:
@@ -98,26 +102,3 @@ class EpisodeWatch:
             add["recording"] = {"file": path.name, "record_s_mean": float(np.mean(self.record_s)),
                                 "record_s_total": float(np.sum(self.record_s))}
         return add
-
-
-@dataclass(frozen=True)
-class RecordingConfig:
-    """Settings of ``record=rerun`` (``--set recording.<field>=...``).
-
-    Attributes:
-        mesh_every_k: the learned surface's mesh (marching cubes of mu + Z sigma, or of mu for
-            the ablation, at 0) every k control steps (and at the end).
-        mesh_resolution_m: its grid spacing (m); 0: the surface metric's (the task's).
-        rollouts: how many of MPPI's sampled rollouts to log per step (the lowest-cost ones).
-        images: log the camera's depth and segmentation images (tasks with a camera).
-    """
-
-    mesh_every_k: int = 5
-    mesh_resolution_m: float = 0.0
-    rollouts: int = 32
-    images: bool = True
-
-    def __post_init__(self) -> None:
-        check(self.mesh_every_k >= 1, f"recording.mesh_every_k must be >= 1, got {self.mesh_every_k}")
-        check(self.mesh_resolution_m >= 0, "recording.mesh_resolution_m must be >= 0")
-        check(self.rollouts >= 0, f"recording.rollouts must be >= 0, got {self.rollouts}")
