@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from online_gpis.experiments.stats import mcnemar_p
 from online_gpis.experiments.table import gather, row_variant, t_interval
 
 
@@ -38,7 +39,8 @@ def paired(a: dict[int, dict[str, Any]], b: dict[int, dict[str, Any]]) -> dict[s
     Returns ``seeds`` (sorted), ``success_a``/``success_b`` (counts), ``a_only``/``b_only``
     (seeds where only A / only B succeeded: McNemar's discordant pairs), ``both`` (seeds where
     both succeeded), ``steps_a``/``steps_b`` (mean steps there) and ``diff_mean``/``diff_half``
-    (mean B - A steps there, with its 95 % t half-width)."""
+    (mean B - A steps there, with its 95 % t half-width) and ``mcnemar_p`` (McNemar's exact
+    two-sided p of the discordant seeds)."""
     seeds = sorted(set(a) & set(b))
     ok_a = {s: bool(a[s]["success"]) for s in seeds}
     ok_b = {s: bool(b[s]["success"]) for s in seeds}
@@ -46,7 +48,7 @@ def paired(a: dict[int, dict[str, Any]], b: dict[int, dict[str, Any]]) -> dict[s
     diff = [float(b[s]["steps"]) - float(a[s]["steps"]) for s in both]
     mean, half = t_interval(diff)
     n = max(len(both), 1)
-    return {
+    out = {
         "seeds": seeds, "success_a": sum(ok_a.values()), "success_b": sum(ok_b.values()),
         "a_only": [s for s in seeds if ok_a[s] and not ok_b[s]],
         "b_only": [s for s in seeds if ok_b[s] and not ok_a[s]], "both": both,
@@ -54,6 +56,8 @@ def paired(a: dict[int, dict[str, Any]], b: dict[int, dict[str, Any]]) -> dict[s
         "steps_b": sum(float(b[s]["steps"]) for s in both) / n,
         "diff_mean": mean, "diff_half": half,
     }
+    out["mcnemar_p"] = mcnemar_p(len(out["a_only"]), len(out["b_only"]))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {s} | {cell(a[s])} | {cell(b[s])} |")
     print(f"\nsuccess: A {stats['success_a']}/{len(seeds)}, B {stats['success_b']}/{len(seeds)}; "
           f"steps where both succeed ({len(stats['both'])} seeds): A {stats['steps_a']:.1f}, "
-          f"B {stats['steps_b']:.1f}, B - A {stats['diff_mean']:+.1f} ± {stats['diff_half']:.1f} (95 % t)")
+          f"B {stats['steps_b']:.1f}, B - A {stats['diff_mean']:+.1f} ± {stats['diff_half']:.1f} (95 % t); "
+          f"only A {len(stats['a_only'])}, only B {len(stats['b_only'])}: "
+          f"McNemar exact p = {stats['mcnemar_p']:.2g}")
     return 0
 
 

@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import binomtest
 
+from online_gpis.experiments.stats import mcnemar_p
 from online_gpis.experiments.table import gather, row_variant, wilson_interval
 from online_gpis.tasks.peg.random_layout import TASK_ID, generate, path_length
 
@@ -113,11 +113,6 @@ def tables(rows: list[dict[str, Any]]) -> str:
                 nb = sum(outcome[b][s] and not outcome[a][s] for s in common)
                 out.append(f"- {a} against {b}: {na} against {nb}, p = {mcnemar_p(na, nb):.3g}")
     return "\n".join(out)
-
-
-def mcnemar_p(n_a: int, n_b: int) -> float:
-    """McNemar's exact two-sided p from the discordant counts (1 when there are none)."""
-    return 1.0 if n_a + n_b == 0 else float(binomtest(n_a, n_a + n_b, 0.5).pvalue)
 
 
 def figure(rows: list[dict[str, Any]], path: Path) -> Path:

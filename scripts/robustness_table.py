@@ -232,8 +232,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             a = {int(r["seed"]): r for r in nominal}
             b = {int(r["seed"]): r for r in recs}
             if set(a) & set(b):
-                pair = paired_seeds.paired(a, b)
-                pair["mcnemar_p"] = mcnemar_p(len(pair["a_only"]), len(pair["b_only"]))
+                pair = paired_seeds.paired(a, b)  # with McNemar's exact p
         rows.append({
             "task": task, "condition": cond, "method": method, "trials": n, "successes": k,
             "success_lo": lo, "success_hi": hi, "steps_mean": mean, "steps_half": half,
@@ -242,15 +241,6 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "paired": pair,
         })
     return rows
-
-
-def mcnemar_p(b: int, c: int) -> float:
-    """McNemar's exact two-sided p for ``b`` and ``c`` discordant pairs (1 for none)."""
-    if b + c == 0:
-        return 1.0
-    from scipy.stats import binomtest
-
-    return float(binomtest(min(b, c), b + c, 0.5).pvalue)
 
 
 def _num(v: float | None, fmt: str) -> str:

@@ -34,6 +34,7 @@ def test_each_source_gives_the_rows_of_its_variant(tmp_path: Path, capsys: pytes
     assert "| 0 | success in 100 | success in 200 |" in out
     assert "| 1 | success in 101 | failure in 201 |" in out
     assert "success: A 3/3, B 2/3" in out and "B - A +100.0" in out
+    assert "only A 1, only B 0: McNemar exact p = 1" in out  # one discordant seed proves nothing
 
 
 def test_an_unknown_variant_names_the_ones_there(tmp_path: Path) -> None:

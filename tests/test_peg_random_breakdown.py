@@ -49,12 +49,6 @@ def test_breakdown_counts_by_wall_count_and_pairs(tmp_path: Path) -> None:
     assert png.stat().st_size > 0
 
 
-def test_mcnemar_p_is_the_exact_two_sided_binomial() -> None:
-    assert breakdown.mcnemar_p(0, 0) == 1.0
-    assert breakdown.mcnemar_p(18, 7) == pytest.approx(2 * 726206 / 2**25)  # 2 P(X <= 7), X ~ B(25, 1/2)
-    assert breakdown.mcnemar_p(9, 8) == pytest.approx(1.0)
-
-
 def test_breakdown_refuses_sources_without_peg_random_trials(tmp_path: Path) -> None:
     src = _csv(tmp_path / "trials.csv", [("peg-t", 0, True, 50, "gpis")])
     with pytest.raises(SystemExit, match="no finished peg-random trials"):

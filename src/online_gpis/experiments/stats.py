@@ -1,5 +1,5 @@
-"""The statistics of the tables: Wilson score intervals for success rates and t-intervals for
-step counts."""
+"""The statistics of the tables: Wilson score intervals for success rates, t-intervals for
+step counts, and McNemar's exact test for two methods or variants on the same seeds."""
 
 from __future__ import annotations
 
@@ -68,3 +68,17 @@ def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float
     s = float(x.std(ddof=1))
     t = float(stats.t.ppf(0.5 + confidence / 2.0, n - 1))
     return (mean, t * s / math.sqrt(n))
+
+
+def mcnemar_p(n_a: int, n_b: int) -> float:
+    """McNemar's exact two-sided p from the discordant counts of a paired comparison.
+
+    ``n_a`` pairs (seeds) where only A succeeded, ``n_b`` where only B did; under the null each
+    discordant pair goes either way with probability 1/2, so p is the two-sided binomial
+    ``P(|X - m/2| >= |n_a - m/2|)``, ``X ~ B(m = n_a + n_b, 1/2)``; 1 when there are none.
+    """
+    if n_a < 0 or n_b < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {n_a}, {n_b}")
+    if n_a + n_b == 0:
+        return 1.0
+    return float(stats.binomtest(n_a, n_a + n_b, 0.5).pvalue)
