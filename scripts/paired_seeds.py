@@ -92,9 +92,14 @@ def main(argv: list[str] | None = None) -> int:
 
     for s in seeds:
         print(f"| {s} | {cell(a[s])} | {cell(b[s])} |")
-    print(f"\nsuccess: A {stats['success_a']}/{len(seeds)}, B {stats['success_b']}/{len(seeds)}; "
-          f"steps where both succeed ({len(stats['both'])} seeds): A {stats['steps_a']:.1f}, "
-          f"B {stats['steps_b']:.1f}, B - A {stats['diff_mean']:+.1f} ± {stats['diff_half']:.1f} (95 % t); "
+    nb = len(stats["both"])
+    if nb == 0:
+        steps = "no seed where both succeed"
+    else:
+        half = "no CI" if nb == 1 else f"± {stats['diff_half']:.1f} (95 % t)"
+        steps = (f"steps where both succeed ({nb} seed{'s' if nb > 1 else ''}): A {stats['steps_a']:.1f}, "
+                 f"B {stats['steps_b']:.1f}, B - A {stats['diff_mean']:+.1f} {half}")
+    print(f"\nsuccess: A {stats['success_a']}/{len(seeds)}, B {stats['success_b']}/{len(seeds)}; {steps}; "
           f"only A {len(stats['a_only'])}, only B {len(stats['b_only'])}: "
           f"McNemar exact p = {stats['mcnemar_p']:.2g}")
     return 0

@@ -50,3 +50,12 @@ def test_two_methods_on_the_same_seeds(tmp_path: Path, capsys: pytest.CaptureFix
     out = capsys.readouterr().out
     assert "gpis (A) against tampc (B)" in out and "| 2 | success in 102 | failure in 152 |" in out
     assert "success: A 3/3, B 2/3" in out and "B - A +50.0" in out
+
+
+def test_no_seed_where_both_succeed_is_said(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    a = _csv(tmp_path / "a.csv", [(s, True, 100 + s, "[]") for s in range(3)])
+    b = _csv(tmp_path / "b.csv", [(s, False, 500, "[]") for s in range(3)], method="tampc")
+    assert paired.main([str(a), str(b), "--task", "peg-t", "--method", "gpis", "--method-b", "tampc"]) == 0
+    out = capsys.readouterr().out
+    assert "no seed where both succeed" in out and "nan" not in out
+    assert "only A 3, only B 0: McNemar exact p = 0.25" in out
