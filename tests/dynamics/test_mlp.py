@@ -160,8 +160,11 @@ def test_bfloat16_path_equals_autocast_bit_for_bit_and_follows_weight_changes() 
         generic = model.net(h)  # autocast's own casts and out-of-place activations
         fast = model.forward_scaled(X, u)
         assert fast.dtype == torch.bfloat16 and torch.equal(fast, generic)
-        # leading batch dimensions are kept
-        assert model.forward_scaled(X.reshape(1, 257, 9), u.reshape(1, 257, 3)).shape == (1, 257, 9)
+        # leading batch dimensions, contiguous or not, give autocast's bits too
+        X3, u3 = torch.randn(4, 33, 9).transpose(0, 1), torch.randn(4, 33, 3).transpose(0, 1)
+        h3 = (model._inputs(X3, u3) - model.in_low) / model.in_scale
+        out3 = model.forward_scaled(X3, u3)
+        assert out3.shape == (33, 4, 9) and torch.equal(out3, model.net(h3))
     # the cached bfloat16 weights follow an in-place change of the parameters (autocast's own
     # cast cache lives for one context, so the reference is taken in a fresh one)
     with torch.no_grad():

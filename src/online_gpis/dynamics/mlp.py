@@ -120,8 +120,13 @@ def robust_min_max(
 
 
 def _bfloat16_autocast(device_type: str) -> bool:
-    """Whether ``torch.autocast`` to bfloat16 is active for ``device_type``."""
-    return torch.is_autocast_enabled(device_type) and torch.get_autocast_dtype(device_type) == torch.bfloat16
+    """Whether ``torch.autocast`` to bfloat16 is active for ``device_type`` (``False`` on torch
+    before 2.4, which has no per-device query: the network then takes autocast's own path)."""
+    try:
+        on = torch.is_autocast_enabled(device_type)
+        return on and torch.get_autocast_dtype(device_type) == torch.bfloat16
+    except (AttributeError, TypeError):
+        return False
 
 
 class MLPDynamics(nn.Module):
@@ -194,10 +199,10 @@ class MLPDynamics(nn.Module):
         """``self.net(h)`` as ``torch.autocast(dtype=bfloat16)`` computes it, bit for bit, faster.
 
         Autocast casts each layer's weight and bias to bfloat16 on every call and LeakyReLU
-        allocates its output; here the casts are made once (cached until a parameter changes) and
-        the activations are applied in place. Same operations, same rounding: ``addmm`` of
-        bfloat16 operands with a bfloat16 bias is what autocast's ``linear`` dispatches to
-        (``tests/dynamics/test_mlp.py`` checks equality). Inference only (no autograd).
+        allocates its output; here the casts are made once (cached until a parameter changes),
+        each layer is one ``addmm`` of bfloat16 operands and bias, and the activations are applied
+        in place. The result equals autocast's, bit for bit (``tests/dynamics/test_mlp.py`` checks
+        2-D, 3-D and non-contiguous inputs). Inference only (no autograd).
 
         Args:
             h: scaled inputs (..., n_in), float32.
