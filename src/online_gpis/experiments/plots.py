@@ -83,9 +83,11 @@ def plot_comparison(
         raise ValueError("no trials to plot")
     tasks = list(dict.fromkeys(r["task"] for r in table))
 
-    fig = Figure(figsize=(3.2 * len(tasks) + 1.0, 6.0), layout="constrained")
+    # each task's panel as wide as its rows need (at least three), so long labels stay apart
+    counts = [max(3, sum(r["task"] == t for r in table)) for t in tasks]
+    fig = Figure(figsize=(0.8 * sum(counts) + 1.5, 6.0), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, len(tasks), squeeze=False)
+    axes = fig.subplots(2, len(tasks), squeeze=False, gridspec_kw={"width_ratios": counts})
     width = 0.38
     for j, task in enumerate(tasks):
         entries = [r for r in table if r["task"] == task]
