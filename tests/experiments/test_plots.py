@@ -62,3 +62,15 @@ def test_step_error_bars_never_reach_below_zero(tmp_path: Path, monkeypatch) -> 
                if isinstance(c, BarContainer) and c.get_label() == "this reproduction"]
     bars = [seg.tolist() for seg in ours.lines[2][0].get_segments()]
     assert [[y for _, y in seg] for seg in bars] == [[0.0, 210.0], [170.0, 230.0], []]
+
+
+def test_a_task_with_more_rows_gets_a_wider_panel(tmp_path: Path, monkeypatch) -> None:
+    drawn: list[Figure] = []
+    save = Figure.savefig
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: (drawn.append(fig), save(fig, *a, **k))[1])
+    rows = _rows() + [  # four more rope rows: rope has 7, peg-u 3
+        {"task": "rope", "method": m, "seed": 0, "status": "ok", "success": True, "steps": 100}
+        for m in ("mppi", "gpis-no-uncertainty", "a", "b")]
+    plot_comparison(rows, tmp_path / "t.png")
+    peg, rope = (ax for ax in drawn[0].axes[:2])  # the success row: peg-u, then rope
+    assert rope.get_position().width > 2 * peg.get_position().width
