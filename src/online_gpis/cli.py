@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
+from typing import NoReturn
 
 from online_gpis.config import ConfigError, to_dict
 
@@ -303,5 +305,25 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
 
+def run_as_module() -> NoReturn:
+    """``python -m online_gpis.cli``: :func:`main`, then exit with its status, 130 included.
+
+    Under ``-m``, CPython (3.11 to 3.13) exits by SIGINT (status -2 to a parent) instead of
+    the status given whenever a KeyboardInterrupt ended a string ``exec``/``eval`` anywhere
+    during the run, even one that was caught later: ``PyRun_String`` sets the runtime's
+    "unhandled keyboard interrupt" flag and ``Py_RunMain`` checks it at exit. Ctrl-C landing
+    in a library's lazily exec'd code does this. An interrupted command has closed its files
+    by the time :func:`main` returns, so it flushes the standard streams and leaves by
+    :func:`os._exit`, which skips that check. The ``online-gpis`` script runs as a file, which
+    never takes the check.
+    """
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run_as_module()
