@@ -23,6 +23,9 @@ from the task's defaults; "nominal" for none). Per condition and method:
   difference where both succeeded.
 
 Metrics that need a trial's folder (the error, the labels) are "-" for trials.csv rows.
+
+With ``--out`` it also draws ``robustness.png``: success (95 % Wilson bars) against each
+setting's size, a panel per task and setting, the nominal condition at the setting's default.
 """
 
 from __future__ import annotations
@@ -277,6 +280,118 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+def setting_of(condition: str) -> tuple[str, str] | None:
+    """``(key, value)`` of a one-setting ``env.*`` condition ("env.link_mass_scale=2" ->
+    ("env.link_mass_scale", "2")); ``None`` for the nominal one or a condition of several."""
+    if condition == NOMINAL or ", " in condition or "=" not in condition:
+        return None
+    key, value = condition.split("=", 1)
+    return (key.strip(), value.strip()) if key.startswith("env.") else None
+
+
+#: settings whose default (``None``) means another field's value: the world's nominal value
+INHERITED = {"env.hook_friction": "env.friction.0"}
+
+
+def default_value(task: str, key: str) -> str:
+    """The task's default of ``key`` (``env.a.b``, a field of its env config) as override text
+    ("1.0", "none"); a setting of :data:`INHERITED` gives the value it falls back to."""
+    if task == "rope":
+        from online_gpis.tasks.rope.config import RopeConfig
+
+        obj: Any = RopeConfig()
+    else:
+        from online_gpis.tasks.peg.config import PegConfig
+
+        obj = PegConfig()
+    for part in INHERITED.get(key, key).split(".")[1:]:
+        obj = obj[int(part)] if part.isdigit() else getattr(obj, part)
+    return "none" if obj is None else str(obj)
+
+
+def _as_float(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def figure_panels(rows: Sequence[dict[str, Any]],
+                  default: Callable[[str, str], str] = default_value) -> list[dict[str, Any]]:
+    """The figure's panels: per (task, setting), the nominal condition at the setting's default
+    and each of its values, a series per method of ``(x, rate, lo, hi)`` points sorted by x.
+
+    x is the value itself where every value (the default too) is a number, else its position in
+    ``labels`` (nominal first). Conditions of several settings are left out."""
+    by_key: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        st = setting_of(r["condition"])
+        if st is not None:
+            by_key.setdefault((r["task"], st[0]), []).append(r)
+    panels = []
+    for (task, key), rs in by_key.items():
+        nominal = [r for r in rows if r["task"] == task and r["condition"] == NOMINAL]
+        base = default(task, key)
+        values = [base] + sorted({setting_of(r["condition"])[1] for r in rs},  # type: ignore[index]
+                                 key=lambda v: (_as_float(v) is None, _as_float(v) or 0.0, v))
+        numeric = all(_as_float(v) is not None for v in values)
+        x_of = {v: (_as_float(v) if numeric else float(i)) for i, v in enumerate(values)}
+        series: dict[str, list[tuple[float, float, float, float]]] = {}
+        for r in nominal + rs:
+            v = base if r["condition"] == NOMINAL else setting_of(r["condition"])[1]  # type: ignore[index]
+            rate = r["successes"] / r["trials"]
+            series.setdefault(r["method"], []).append((float(x_of[v]), rate, r["success_lo"],
+                                                       r["success_hi"]))
+        panels.append({"task": task, "key": key, "numeric": numeric, "labels": values,
+                       "x": [x_of[v] for v in values],
+                       "series": {m: sorted(pts) for m, pts in series.items()}})
+    return panels
+
+
+def plot(rows: Sequence[dict[str, Any]], path: Path,
+         default: Callable[[str, str], str] = default_value) -> Path | None:
+    """Success (95 % Wilson bars) against the perturbation's size, a panel per task and
+    setting, the nominal condition at the setting's default (dotted line); ``None`` (no file)
+    when no condition is a single ``env.*`` setting."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    panels = figure_panels(rows, default)
+    if not panels:
+        return None
+    ncol = min(3, len(panels))
+    nrow = -(-len(panels) // ncol)
+    fig = Figure(figsize=(4.2 * ncol, 3.2 * nrow), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrow, ncol, squeeze=False).ravel()
+    methods = sorted({m for p in panels for m in p["series"]})
+    for ax, p in zip(axes, panels, strict=False):
+        for i, m in enumerate(methods):
+            pts = p["series"].get(m)
+            if not pts:
+                continue
+            x, rate, lo, hi = (np.array(c, dtype=float) for c in zip(*pts, strict=True))
+            # the methods side by side at each x, so that their bars do not hide each other
+            span = (max(p["x"]) - min(p["x"])) or 1.0 if p["numeric"] else 1.0
+            shift = 0.015 * span * (i - (len(methods) - 1) / 2)
+            ax.errorbar(x + shift, rate, yerr=[np.maximum(rate - lo, 0), np.maximum(hi - rate, 0)],
+                        marker="o", capsize=3, color=f"C{i}", label=m)
+        ax.axvline(p["x"][0], color="0.6", ls=":", lw=1)
+        ax.set_title(f"{p['task']}: {p['key'].removeprefix('env.')}", fontsize=9)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_ylabel("success rate")
+        if not p["numeric"]:
+            ax.set_xticks(p["x"], [f"{v} (nominal)" if j == 0 else v for j, v in enumerate(p["labels"])])
+            ax.set_xlim(-0.5, len(p["x"]) - 0.5)
+        else:
+            ax.set_xlabel(f"value (nominal {p['labels'][0]}, dotted)")
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=8, loc="lower left")
+    fig.savefig(path, dpi=110)
+    return path
+
+
 def write_trials(records: Sequence[dict[str, Any]], path: Path) -> Path:
     """``robustness_trials.csv``: one row per trial (:data:`TRIAL_COLUMNS`)."""
     with path.open("w", newline="") as f:
@@ -292,17 +407,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("sources", nargs="+", help="results folders, trials.csv or robustness_trials.csv")
     p.add_argument("--label-threshold", type=float, default=0.0,
                    help="a step is labelled obstacle when its min_label is at or below this")
-    p.add_argument("--out", type=Path, help="folder for robustness.md and robustness_trials.csv")
+    p.add_argument("--out", type=Path, help="folder for robustness.md, robustness_trials.csv and "
+                   "robustness.png (success against each setting's size)")
     args = p.parse_args(argv)
     records = read_sources(args.sources, args.label_threshold)
     if not records:
         raise SystemExit("no finished trials in " + ", ".join(args.sources))
-    text = markdown(summarise(records))
+    rows = summarise(records)
+    text = markdown(rows)
     print(text)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "robustness.md").write_text(text)
         write_trials(records, args.out / "robustness_trials.csv")
+        fig = plot(rows, args.out / "robustness.png")
+        if fig is not None:
+            print(f"figure: {fig}")
     return 0
 
 

@@ -134,3 +134,35 @@ def test_run_folders_give_the_models_error_and_the_labels(tmp_path: Path) -> Non
     assert rows["env.command_gain=1.2"]["paired"]["seeds"] == [0, 1]
     with pytest.raises(ValueError, match="comes from"):
         rt.read_sources([tmp_path / "nominal", tmp_path / "nominal"], models={"peg-t": _nominal})
+
+
+def _row(task: str, cond: str, method: str, k: int, n: int) -> dict:
+    lo, hi = rt.wilson_interval(k, n)
+    return {"task": task, "condition": cond, "method": method, "successes": k, "trials": n,
+            "success_lo": lo, "success_hi": hi}
+
+
+def test_figure_puts_the_nominal_condition_at_each_settings_default(tmp_path: Path) -> None:
+    rows = [_row("rope", "nominal", "gpis", 9, 10), _row("rope", "env.link_mass_scale=2", "gpis", 4, 10),
+            _row("rope", "env.link_mass_scale=0.5", "gpis", 8, 10),
+            _row("rope", "env.depth_noise.model=kinect", "gpis", 6, 10),
+            _row("rope", "env.frame_drop_p=0.2, env.link_mass_scale=2", "gpis", 1, 10)]
+    defaults = {"env.link_mass_scale": "1.0", "env.depth_noise.model": "none"}
+    panels = {p["key"]: p for p in rt.figure_panels(rows, lambda task, key: defaults[key])}
+    assert set(panels) == {"env.link_mass_scale", "env.depth_noise.model"}  # two settings: left out
+    mass = panels["env.link_mass_scale"]
+    assert mass["numeric"] and mass["x"] == [1.0, 0.5, 2.0]
+    assert [(x, r) for x, r, _, _ in mass["series"]["gpis"]] == [(0.5, 0.8), (1.0, 0.9), (2.0, 0.4)]
+    noise = panels["env.depth_noise.model"]
+    assert not noise["numeric"] and noise["labels"] == ["none", "kinect"]
+    assert [(x, r) for x, r, _, _ in noise["series"]["gpis"]] == [(0.0, 0.9), (1.0, 0.6)]
+    out = rt.plot(rows, tmp_path / "r.png", lambda task, key: defaults[key])
+    assert out is not None and out.stat().st_size > 10_000
+    assert rt.plot([_row("rope", "nominal", "gpis", 9, 10)], tmp_path / "none.png") is None
+    assert not (tmp_path / "none.png").exists()
+
+
+def test_the_defaults_come_from_the_tasks_config() -> None:
+    assert float(rt.default_value("rope", "env.link_mass_scale")) == 1.0
+    assert float(rt.default_value("peg-t", "env.command_gain")) == 1.0
+    assert float(rt.default_value("rope", "env.hook_friction")) == pytest.approx(0.8)
