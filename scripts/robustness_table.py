@@ -402,15 +402,32 @@ def write_trials(records: Sequence[dict[str, Any]], path: Path) -> Path:
     return path
 
 
+def _seed_range(text: str) -> range:
+    """"A-B" (inclusive) or "A" as a range of seeds."""
+    a, _, b = text.partition("-")
+    try:
+        lo, hi = int(a), int(b or a)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be A-B or A, got {text!r}") from None
+    if hi < lo:
+        raise argparse.ArgumentTypeError(f"seeds {text!r}: the last is below the first")
+    return range(lo, hi + 1)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("sources", nargs="+", help="results folders, trials.csv or robustness_trials.csv")
     p.add_argument("--label-threshold", type=float, default=0.0,
                    help="a step is labelled obstacle when its min_label is at or below this")
+    p.add_argument("--seeds", type=_seed_range, default=None, metavar="A-B",
+                   help="only these seeds (e.g. 0-9: the nominal rope condition as the first 10 "
+                   "of the 30-trial scene-v2 rows)")
     p.add_argument("--out", type=Path, help="folder for robustness.md, robustness_trials.csv and "
                    "robustness.png (success against each setting's size)")
     args = p.parse_args(argv)
     records = read_sources(args.sources, args.label_threshold)
+    if args.seeds is not None:
+        records = [r for r in records if r["seed"] in args.seeds]
     if not records:
         raise SystemExit("no finished trials in " + ", ".join(args.sources))
     rows = summarise(records)

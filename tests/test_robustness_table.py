@@ -166,3 +166,16 @@ def test_the_defaults_come_from_the_tasks_config() -> None:
     assert float(rt.default_value("rope", "env.link_mass_scale")) == 1.0
     assert float(rt.default_value("peg-t", "env.command_gain")) == 1.0
     assert float(rt.default_value("rope", "env.hook_friction")) == pytest.approx(0.8)
+
+
+def test_seeds_keeps_the_first_ten_of_a_longer_row(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = _trials_csv(tmp_path / "nominal.csv", [("gpis", s, s < 10, 100, "[]") for s in range(30)])
+    assert rt.main([str(rows), "--seeds", "0-9"]) == 0
+    assert "| nominal | gpis | 10/10 [" in capsys.readouterr().out
+    assert rt.main([str(rows)]) == 0
+    assert "| nominal | gpis | 10/30 [" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        rt.main([str(rows), "--seeds", "9-0"])
+    assert "last is below the first" in capsys.readouterr().err
