@@ -304,8 +304,13 @@ def default_value(task: str, key: str) -> str:
         from online_gpis.tasks.peg.config import PegConfig
 
         obj = PegConfig()
-    for part in INHERITED.get(key, key).split(".")[1:]:
-        obj = obj[int(part)] if part.isdigit() else getattr(obj, part)
+    try:
+        for part in INHERITED.get(key, key).split(".")[1:]:
+            obj = obj[int(part)] if part.isdigit() else getattr(obj, part)
+    except (AttributeError, IndexError, TypeError):
+        return "default"  # not a field of the env config (e.g. a layout's own option)
+    if isinstance(obj, bool):
+        return str(obj).lower()
     return "none" if obj is None else str(obj)
 
 
@@ -332,6 +337,14 @@ def figure_panels(rows: Sequence[dict[str, Any]],
     for (task, key), rs in by_key.items():
         nominal = [r for r in rows if r["task"] == task and r["condition"] == NOMINAL]
         base = default(task, key)
+
+        def same(v: str, base: str = base) -> bool:  # a value that is the default itself
+            a, b = _as_float(v), _as_float(base)
+            return v == base or (a is not None and a == b)
+
+        rs = [r for r in rs if not same(setting_of(r["condition"])[1])]  # type: ignore[index]
+        if not rs:
+            continue
         values = [base] + sorted({setting_of(r["condition"])[1] for r in rs},  # type: ignore[index]
                                  key=lambda v: (_as_float(v) is None, _as_float(v) or 0.0, v))
         numeric = all(_as_float(v) is not None for v in values)
@@ -355,9 +368,11 @@ def plot(rows: Sequence[dict[str, Any]], path: Path,
     when no condition is a single ``env.*`` setting."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
     panels = figure_panels(rows, default)
     if not panels:
+        path.unlink(missing_ok=True)  # an older figure would describe other rows
         return None
     ncol = min(3, len(panels))
     nrow = -(-len(panels) // ncol)
@@ -387,7 +402,8 @@ def plot(rows: Sequence[dict[str, Any]], path: Path,
             ax.set_xlabel(f"value (nominal {p['labels'][0]}, dotted)")
     for ax in axes[len(panels):]:
         ax.set_visible(False)
-    axes[0].legend(fontsize=8, loc="lower left")
+    handles = [Line2D([], [], color=f"C{i}", marker="o", label=m) for i, m in enumerate(methods)]
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(methods), fontsize=8)
     fig.savefig(path, dpi=110)
     return path
 
@@ -404,9 +420,9 @@ def write_trials(records: Sequence[dict[str, Any]], path: Path) -> Path:
 
 def _seed_range(text: str) -> range:
     """"A-B" (inclusive) or "A" as a range of seeds."""
-    a, _, b = text.partition("-")
+    a, dash, b = text.partition("-")
     try:
-        lo, hi = int(a), int(b or a)
+        lo, hi = int(a), int(b if dash else a)
     except ValueError:
         raise argparse.ArgumentTypeError(f"seeds must be A-B or A, got {text!r}") from None
     if hi < lo:
@@ -429,7 +445,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds is not None:
         records = [r for r in records if r["seed"] in args.seeds]
     if not records:
-        raise SystemExit("no finished trials in " + ", ".join(args.sources))
+        seeds = "" if args.seeds is None else (
+            f" with seeds {args.seeds.start}-{args.seeds.stop - 1}")
+        raise SystemExit("no finished trials" + seeds + " in " + ", ".join(args.sources))
     rows = summarise(records)
     text = markdown(rows)
     print(text)

@@ -633,24 +633,28 @@ def test_an_interrupted_run_is_marked_incomplete(tmp_path, capsys, sig, rc, line
     assert f"{said}, e.g. {folder}" in capsys.readouterr().err
 
 
-def test_ctrl_c_caught_after_a_string_exec_still_exits_130_under_dash_m(tmp_path):
+@pytest.mark.parametrize("code", [130, 0, 2])
+def test_a_caught_ctrl_c_in_a_string_exec_keeps_the_exit_status_under_dash_m(tmp_path, code):
     # a KeyboardInterrupt that ended a string exec (a library's lazily exec'd code, where Ctrl-C
-    # can land) makes CPython's -m exit by SIGINT (-2) even once caught; the CLI keeps 130
+    # can land) makes CPython's -m exit by SIGINT (-2) even once caught; the CLI keeps its status
+    # and still runs the normal shutdown (atexit)
     (tmp_path / "probe.py").write_text(
+        "import atexit\n"
         "import online_gpis.cli as cli\n"
+        "atexit.register(print, 'probe: atexit ran')\n"
         "def main(argv=None):\n"
         "    try:\n"
         "        exec('raise KeyboardInterrupt')\n"
         "    except KeyboardInterrupt:\n"
         "        print('probe: interrupted', flush=False)\n"
-        "        return 130\n"
+        f"        return {code}\n"
         "cli.main = main\n"
         "cli.run_as_module()\n"
     )
     proc = subprocess.run([sys.executable, "-m", "probe"], cwd=tmp_path, capture_output=True,
                           text=True, timeout=120)
-    assert proc.returncode == 130, (proc.returncode, proc.stderr)
-    assert proc.stdout == "probe: interrupted\n"  # flushed before os._exit
+    assert proc.returncode == code, (proc.returncode, proc.stderr)
+    assert proc.stdout == "probe: interrupted\nprobe: atexit ran\n"
 
 
 def test_a_full_disk_names_the_folder_and_marks_it(tmp_path):

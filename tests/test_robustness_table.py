@@ -146,7 +146,9 @@ def test_figure_puts_the_nominal_condition_at_each_settings_default(tmp_path: Pa
     rows = [_row("rope", "nominal", "gpis", 9, 10), _row("rope", "env.link_mass_scale=2", "gpis", 4, 10),
             _row("rope", "env.link_mass_scale=0.5", "gpis", 8, 10),
             _row("rope", "env.depth_noise.model=kinect", "gpis", 6, 10),
-            _row("rope", "env.frame_drop_p=0.2, env.link_mass_scale=2", "gpis", 1, 10)]
+            _row("rope", "env.frame_drop_p=0.2, env.link_mass_scale=2", "gpis", 1, 10),
+            _row("rope", "env.link_mass_scale=1", "gpis", 7, 10),  # the default itself (old rows)
+            _row("rope", "env.depth_noise.model=none", "gpis", 7, 10)]
     defaults = {"env.link_mass_scale": "1.0", "env.depth_noise.model": "none"}
     panels = {p["key"]: p for p in rt.figure_panels(rows, lambda task, key: defaults[key])}
     assert set(panels) == {"env.link_mass_scale", "env.depth_noise.model"}  # two settings: left out
@@ -158,6 +160,7 @@ def test_figure_puts_the_nominal_condition_at_each_settings_default(tmp_path: Pa
     assert [(x, r) for x, r, _, _ in noise["series"]["gpis"]] == [(0.0, 0.9), (1.0, 0.6)]
     out = rt.plot(rows, tmp_path / "r.png", lambda task, key: defaults[key])
     assert out is not None and out.stat().st_size > 10_000
+    (tmp_path / "none.png").write_bytes(b"an older figure")
     assert rt.plot([_row("rope", "nominal", "gpis", 9, 10)], tmp_path / "none.png") is None
     assert not (tmp_path / "none.png").exists()
 
@@ -166,6 +169,7 @@ def test_the_defaults_come_from_the_tasks_config() -> None:
     assert float(rt.default_value("rope", "env.link_mass_scale")) == 1.0
     assert float(rt.default_value("peg-t", "env.command_gain")) == 1.0
     assert float(rt.default_value("rope", "env.hook_friction")) == pytest.approx(0.8)
+    assert rt.default_value("peg-i", "env.no_such_option") == "default"
 
 
 def test_seeds_keeps_the_first_ten_of_a_longer_row(
@@ -179,3 +183,8 @@ def test_seeds_keeps_the_first_ten_of_a_longer_row(
     with pytest.raises(SystemExit):
         rt.main([str(rows), "--seeds", "9-0"])
     assert "last is below the first" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        rt.main([str(rows), "--seeds", "3-"])
+    assert "seeds must be A-B or A" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="no finished trials with seeds 40-49 in"):
+        rt.main([str(rows), "--seeds", "40-49"])

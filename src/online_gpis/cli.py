@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -306,22 +305,19 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_as_module() -> NoReturn:
-    """``python -m online_gpis.cli``: :func:`main`, then exit with its status, 130 included.
+    """``python -m online_gpis.cli``: :func:`main`, then exit with its status (130 on Ctrl-C).
 
     Under ``-m``, CPython (3.11 to 3.13) exits by SIGINT (status -2 to a parent) instead of
     the status given whenever a KeyboardInterrupt ended a string ``exec``/``eval`` anywhere
     during the run, even one that was caught later: ``PyRun_String`` sets the runtime's
     "unhandled keyboard interrupt" flag and ``Py_RunMain`` checks it at exit. Ctrl-C landing
-    in a library's lazily exec'd code does this. An interrupted command has closed its files
-    by the time :func:`main` returns, so it flushes the standard streams and leaves by
-    :func:`os._exit`, which skips that check. The ``online-gpis`` script runs as a file, which
-    never takes the check.
+    in a library's lazily exec'd code does this. Every string ``exec`` clears the flag before
+    it runs its code, so an empty one just before exiting keeps the status, and the normal
+    shutdown (atexit handlers: Rerun's flush of a recording, buffered streams) still runs. The
+    ``online-gpis`` script runs as a file, which never takes the check.
     """
     code = main()
-    if code == 130:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
+    exec("")  # noqa: S102 - clears the flag above; runs nothing
     sys.exit(code)
 
 

@@ -178,3 +178,45 @@ def test_bfloat16_path_equals_autocast_bit_for_bit_and_follows_weight_changes() 
     assert model.net[0].weight.grad is not None
     with torch.no_grad():
         assert model.forward_scaled(X, u).dtype == torch.float32
+
+
+def test_bfloat16_path_on_non_contiguous_inputs_inference_params_and_data_edits() -> None:
+    torch.manual_seed(1)
+    model = MLPDynamics(MLPConfig(nx=9, nu=3, hidden=(64, 48))).eval()
+    n_in = model.net[0].in_features
+    h = torch.randn(4, 33, n_in).transpose(0, 1)  # (33, 4, n_in), not contiguous
+    assert not h.is_contiguous()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        # the layout does not change the bits: those of autocast's network on a contiguous
+        # input (forward_scaled's inputs always are, from torch.cat); on this non-contiguous
+        # 3-D one autocast's own linear adds the bias after rounding the product instead
+        assert torch.equal(model._bfloat16_net(h), model._bfloat16_net(h.contiguous()))
+        assert torch.equal(model._bfloat16_net(h), model.net(h.contiguous()))
+    # an edit through .data bypasses the version counter: clear_bfloat16_cache() makes it seen
+    X, u = torch.randn(17, 9), torch.randn(17, 3)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        before = model.forward_scaled(X, u)
+    model.net[0].weight.data.mul_(2.0)
+    model.clear_bfloat16_cache()
+    hx = (model._inputs(X, u) - model.in_low) / model.in_scale
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        after = model.forward_scaled(X, u)
+        assert torch.equal(after, model.net(hx)) and not torch.equal(after, before)
+    # parameters made under inference_mode have no version counter: autocast's own path runs
+    with torch.inference_mode():
+        frozen = MLPDynamics(MLPConfig(nx=9, nu=3, hidden=(64, 48))).eval()
+    assert frozen.net[0].weight.is_inference()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        hf = (frozen._inputs(X, u) - frozen.in_low) / frozen.in_scale
+        assert torch.equal(frozen.forward_scaled(X, u), frozen.net(hf))
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_bfloat16_path_equals_autocast_on_cuda() -> None:
+    torch.manual_seed(0)
+    model = MLPDynamics(MLPConfig(nx=9, nu=3, hidden=(64, 48))).eval().to("cuda")
+    X, u = torch.randn(257, 9, device="cuda"), torch.randn(257, 3, device="cuda")
+    h = (model._inputs(X, u) - model.in_low) / model.in_scale
+    with torch.no_grad(), torch.autocast("cuda", dtype=torch.bfloat16):
+        assert torch.equal(model.forward_scaled(X, u), model.net(h))

@@ -199,10 +199,20 @@ class MLPDynamics(nn.Module):
         """``self.net(h)`` as ``torch.autocast(dtype=bfloat16)`` computes it, bit for bit, faster.
 
         Autocast casts each layer's weight and bias to bfloat16 on every call and LeakyReLU
-        allocates its output; here the casts are made once (cached until a parameter changes),
-        each layer is one ``addmm`` of bfloat16 operands and bias, and the activations are applied
-        in place. The result equals autocast's, bit for bit (``tests/dynamics/test_mlp.py`` checks
-        2-D, 3-D and non-contiguous inputs). Inference only (no autograd).
+        allocates its output; here the casts are made once, each layer is one ``addmm`` of
+        bfloat16 operands and bias, and the activations are applied in place. The result equals
+        autocast's on a contiguous ``h``, bit for bit (``tests/dynamics/test_mlp.py`` checks 2-D
+        and 3-D inputs on the CPU, and on CUDA where a GPU is present); :meth:`forward_scaled`'s
+        ``h`` always is (``torch.cat``). A non-contiguous ``h`` gives the same bits as its
+        contiguous copy, where autocast's own linear would add a 3-D input's bias after rounding
+        the product. Inference only (no
+        autograd). Parameters that are inference tensors (made under ``torch.inference_mode``)
+        take autocast's own path.
+
+        The cast weights are kept until a parameter changes: an in-place update (an optimiser's
+        step, ``copy_``), ``load_state_dict``, ``.to()`` or a replaced parameter is seen by the
+        parameter's storage and version counter. An edit through ``.data`` bypasses the version
+        counter and is not seen: call :meth:`clear_bfloat16_cache` after one.
 
         Args:
             h: scaled inputs (..., n_in), float32.
@@ -210,7 +220,10 @@ class MLPDynamics(nn.Module):
         Returns:
             (..., nx) bfloat16, like the autocast network's output.
         """
-        key = tuple((p.data_ptr(), p._version, p.device) for p in self.net.parameters())
+        params = list(self.net.parameters())
+        if any(p.is_inference() for p in params):  # no version counter to follow
+            return self.net(h)
+        key = tuple((p.data_ptr(), p._version, p.device) for p in params)
         cache = getattr(self, "_bf16_cache", None)
         if cache is None or cache[0] != key:
             layers = [
@@ -218,9 +231,11 @@ class MLPDynamics(nn.Module):
                 for m in self.net if isinstance(m, nn.Linear)
             ]
             slopes = [m.negative_slope for m in self.net if isinstance(m, nn.LeakyReLU)]
-            cache = (key, layers, slopes)
+            # the cache holds the parameters' storage (detached aliases), so that no new
+            # parameter can take a cached one's address
+            cache = (key, layers, slopes, [p.detach() for p in params])
             self._bf16_cache = cache
-        _, layers, slopes = cache
+        _, layers, slopes, _ = cache
         lead = h.shape[:-1]
         x = h.reshape(-1, h.shape[-1]).to(torch.bfloat16)
         for i, (w, b) in enumerate(layers):
@@ -228,6 +243,11 @@ class MLPDynamics(nn.Module):
             if i < len(slopes):
                 torch.nn.functional.leaky_relu_(x, slopes[i])
         return x.reshape(*lead, x.shape[-1])
+
+    def clear_bfloat16_cache(self) -> None:
+        """Drop the cast bfloat16 weights of :meth:`_bfloat16_net` (after an edit through a
+        parameter's ``.data``, which the cache cannot see)."""
+        self._bf16_cache = None
 
     # ------------------------------------------------------------------ prediction
     def forward(self, X: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
