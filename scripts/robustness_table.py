@@ -92,21 +92,29 @@ def _floats(rows: Sequence[dict[str, str]], prefix: str) -> np.ndarray:
     return np.array(vals, dtype=np.float64).reshape(len(rows), len(keys))  # (T, len(keys))
 
 
-def one_step_errors(rows: Sequence[dict[str, str]], predict: Predict, n_components: int) -> np.ndarray:
-    """The nominal model's one-step position errors (E,) m on a run's free-space transitions:
-    per transition and component, ``|| x_t+1 - f(x_t, u_t+1) ||`` over the first
+def one_step_error_matrix(rows: Sequence[dict[str, str]], predict: Predict,
+                           n_components: int) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal model's one-step position errors on a run's free-space transitions:
+    ``(rows (F,), errors (F, n_components) m)``, where transition i goes from row ``rows[i]``
+    to the next and its error per component is ``|| x_t+1 - f(x_t, u_t+1) ||`` over the first
     ``n_components`` R^3 blocks of the state (``rows``: steps.csv as ``csv.DictReader`` rows)."""
+    empty = (np.zeros(0, dtype=int), np.zeros((0, n_components)))
     if len(rows) < 2:
-        return np.zeros(0)
+        return empty
     x, u = _floats(rows, "x"), _floats(rows, "u")  # (T, nx), (T, nu)
     contact = np.array([float(r["in_contact"]) > 0 for r in rows])
     free = ~contact[:-1] & ~contact[1:]  # (T - 1,)
     if not free.any():
-        return np.zeros(0)
+        return empty
     pred = predict(x[:-1][free], u[1:][free])  # (F, nx)
     k = 3 * n_components
     d = (x[1:][free][:, :k] - pred[:, :k]).reshape(-1, n_components, 3)  # (F, n, 3)
-    return np.linalg.norm(d, axis=-1).ravel()
+    return np.flatnonzero(free), np.linalg.norm(d, axis=-1)
+
+
+def one_step_errors(rows: Sequence[dict[str, str]], predict: Predict, n_components: int) -> np.ndarray:
+    """:func:`one_step_error_matrix`'s errors as one array (F * n_components,) m."""
+    return one_step_error_matrix(rows, predict, n_components)[1].ravel()
 
 
 def free_space_labels(rows: Sequence[dict[str, str]], threshold: float = 0.0) -> tuple[int, int]:

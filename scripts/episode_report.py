@@ -1,0 +1,239 @@
+"""One episode read in detail: what happened over time, and the evidence for why it failed.
+
+    python scripts/episode_report.py results/robust_rope_mass2/rope/gpis/seed-003
+    python scripts/episode_report.py <run folder> --block 25 --figure report.png --no-model
+
+For issue 24's "what fails and why": a failed episode under a perturbation has three candidate
+causes, and each leaves its own trace in the run folder's ``steps.csv``:
+
+* **phantom obstacles**: GPIS updates that held an obstacle label (``min_label`` <= 0: some
+  component's label) on steps the simulator reports free of contact (the step and the one
+  before; as ``scripts/robustness_table.py`` counts them);
+* **tracker loss**: the tracked rope (``xe*`` columns) far from the simulator's (``x*``): the mean
+  link error per step, and the tracker's events (fallbacks, empty or failed frames);
+* **model error without obstacles**: the nominal model's one-step error on free-space
+  transitions of the simulator's state (the shipped MLP or peg model from ``x*`` and ``u*``;
+  ``--no-model`` skips loading it). On the rope, steps where the robot clipped the command (IK,
+  workspace) count here too: the model predicts the commanded motion.
+
+It prints the outcome, the contact history, those three, and the robot's clipping counts, then
+a timeline in blocks of ``--block`` steps. ``--figure`` draws the same over time. It reads the
+folder only: nothing is rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import json
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from online_gpis.experiments.variants import config_variant
+
+_HERE = Path(__file__).resolve().parent
+_SPEC = importlib.util.spec_from_file_location("robustness_table", _HERE / "robustness_table.py")
+robustness_table = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(robustness_table)
+
+#: a tracked link farther than this from the simulator's counts as lost (m)
+LOST_M = 0.03
+
+
+def _col(rows: Sequence[dict[str, str]], key: str, default: float = np.nan) -> np.ndarray:
+    """Column ``key`` as floats (T,); ``default`` where it is missing or empty."""
+    return np.array([float(r[key]) if r.get(key) not in (None, "") else default for r in rows])
+
+
+def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of True in ``mask`` (T,) as (first index, length)."""
+    out, start = [], None
+    for i, m in enumerate([*mask.tolist(), False]):
+        if m and start is None:
+            start = i
+        elif not m and start is not None:
+            out.append((start, i - start))
+            start = None
+    return out
+
+
+def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.ndarray | None:
+    """Mean tracked-component error per step (T,) m, ``None`` without a state estimate (``xe*``)."""
+    if not rows or "xe0" not in rows[0]:
+        return None
+    x = robustness_table._floats(rows, "x")[:, : 3 * n_components]
+    xe = robustness_table._floats(rows, "xe")[:, : 3 * n_components]
+    d = (x - xe).reshape(len(rows), n_components, 3)
+    return np.linalg.norm(d, axis=-1).mean(axis=1)
+
+
+def analyse(rows: Sequence[dict[str, str]], task: str,
+            predict: robustness_table.Predict | None = None, threshold: float = 0.0) -> dict[str, Any]:
+    """The per-step series and the episode's totals (see the module doc).
+
+    Returns a dict with the series ``t``, ``distance``, ``contact``, ``free``, ``obstacle_label``
+    (T,) (bool where it says so), ``track_error`` (T,) or ``None``, ``model_error`` (T,) (NaN
+    where the transition into the step was not free or without a model), and the totals.
+    """
+    n = robustness_table.components(task)
+    T = len(rows)
+    t = _col(rows, "t")
+    contact = _col(rows, "in_contact", 0.0) > 0
+    free = ~contact & ~np.concatenate([[False], contact[:-1]])
+    has_labels = bool(rows) and "min_label" in rows[0]
+    min_label = _col(rows, "min_label") if has_labels else np.full(T, np.nan)
+    obstacle = ~np.isnan(min_label) & (min_label <= threshold)
+    track = tracking_errors(rows, n)
+    model = np.full(T, np.nan)
+    if predict is not None:
+        idx, err = robustness_table.one_step_error_matrix(rows, predict, n)
+        model[idx + 1] = err.mean(axis=1)
+    events = Counter(r.get("est_event", "") for r in rows)
+    events.pop("", None)
+    events.pop("ok", None)
+    contact_runs = _stretches(contact)
+    phantom = obstacle & free
+    out: dict[str, Any] = {
+        "t": t, "distance": _col(rows, "distance"), "contact": contact, "free": free,
+        "obstacle_label": obstacle, "track_error": track, "model_error": model,
+        "steps": T, "success": bool(T) and _col(rows, "success", 0.0)[-1] > 0,
+        "final_distance": float(_col(rows, "distance")[-1]) if T else float("nan"),
+        "contact_steps": int(contact.sum()),
+        "first_contact": int(t[contact_runs[0][0]]) if contact_runs else None,
+        "longest_contact": max((n_ for _, n_ in contact_runs), default=0),
+        "contact_stretches": len(contact_runs),
+        "has_labels": has_labels,
+        "free_steps": int(free.sum()),
+        "phantom_steps": int(phantom.sum()),
+        "first_phantom": int(t[np.flatnonzero(phantom)[0]]) if phantom.any() else None,
+        "contact_obstacle_steps": int((obstacle & contact).sum()),
+        "estimator_events": dict(events),
+        "clipped": {k: int((_col(rows, f"info_{k}_clipped", 0.0) > 0).sum())
+                    for k in ("ik", "workspace", "u") if rows and f"info_{k}_clipped" in rows[0]},
+    }
+    if track is not None:
+        out.update(track_mean_m=float(track.mean()), track_max_m=float(track.max()),
+                   track_lost_steps=int((track > LOST_M).sum()))
+    finite = model[~np.isnan(model)]
+    if finite.size:
+        out.update(model_mean_m=float(finite.mean()), model_max_m=float(finite.max()),
+                   model_transitions=int(finite.size))
+    return out
+
+
+def _mm(v: float) -> str:
+    return f"{1e3 * v:.1f} mm"
+
+
+def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
+    """The text of :func:`analyse`'s result: the totals, then a timeline in blocks of steps."""
+    lines = [header] if header else []
+    outcome = "SUCCESS" if a["success"] else "FAILURE"
+    lines.append(f"{outcome} after {a['steps']} steps, {100 * a['final_distance']:.1f} cm from the goal")
+    if a["contact_steps"]:
+        lines.append(f"contact: {a['contact_steps']} steps in {a['contact_stretches']} stretch(es), "
+                     f"first at step {a['first_contact']}, longest {a['longest_contact']} steps")
+    else:
+        lines.append("contact: none")
+    if a["has_labels"]:
+        first = "" if a["first_phantom"] is None else f", first at step {a['first_phantom']}"
+        share = 100 * a["phantom_steps"] / a["free_steps"] if a["free_steps"] else 0.0
+        lines.append(f"phantom obstacles: {a['phantom_steps']} of {a['free_steps']} free-space steps "
+                     f"({share:.1f} %) had an obstacle label{first}; {a['contact_obstacle_steps']} of "
+                     f"the {a['contact_steps']} contact steps did")
+    else:
+        lines.append("phantom obstacles: - (this method records no labels)")
+    if a["track_error"] is not None:
+        ev = ", ".join(f"{k} {v}" for k, v in sorted(a["estimator_events"].items())) or "none"
+        lines.append(f"tracker: mean link error {_mm(a['track_mean_m'])} (max {_mm(a['track_max_m'])}), "
+                     f"{a['track_lost_steps']} steps above {_mm(LOST_M)}; events other than ok: {ev}")
+    else:
+        lines.append("tracker: - (the simulator's state)")
+    if "model_mean_m" in a:
+        lines.append(f"nominal model, free space: one-step error {_mm(a['model_mean_m'])} mean, "
+                     f"{_mm(a['model_max_m'])} max over {a['model_transitions']} transitions")
+    if a["clipped"]:
+        lines.append("clipped steps: " + ", ".join(f"{k} {v}" for k, v in a["clipped"].items()))
+    lines += ["", "| steps | contact | phantom (free steps) | distance at end (cm) | tracker (mm) "
+              "| model error (mm) |", "|---|---:|---:|---:|---:|---:|"]
+    for s in range(0, a["steps"], block):
+        sl = slice(s, min(s + block, a["steps"]))
+        fr = a["free"][sl]
+        ph = f"{int((a['obstacle_label'][sl] & fr).sum())} ({int(fr.sum())})" if a["has_labels"] else "-"
+        tr = "-" if a["track_error"] is None else f"{1e3 * a['track_error'][sl].mean():.1f}"
+        me = a["model_error"][sl]
+        me = "-" if np.isnan(me).all() else f"{1e3 * np.nanmean(me):.1f}"
+        lines.append(f"| {int(a['t'][sl][0])}-{int(a['t'][sl][-1])} | {int(a['contact'][sl].sum())} | {ph} "
+                     f"| {100 * a['distance'][sl][-1]:.1f} | {tr} | {me} |")
+    return "\n".join(lines)
+
+
+def plot(a: dict[str, Any], path: Path, title: str = "") -> Path:
+    """Distance, contact and phantom labels, tracker and model error against the step."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 6.4), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots(3, 1, sharex=True)
+    t = a["t"]
+    ax[0].plot(t, 100 * a["distance"], color="C0")
+    ax[0].set_ylabel("distance to goal (cm)")
+    ax[0].set_title(title, fontsize=9)
+    ax[1].fill_between(t, 0, a["contact"].astype(float), step="mid", color="C3", alpha=0.3,
+                       label="in contact (simulator)")
+    phantom = a["obstacle_label"] & a["free"]
+    ax[1].plot(t[phantom], np.full(int(phantom.sum()), 0.5), "|", color="k", ms=10,
+               label="obstacle label in free space")
+    ax[1].set_yticks([])
+    ax[1].legend(fontsize=8, loc="upper right")
+    if a["track_error"] is not None:
+        ax[2].plot(t, 1e3 * a["track_error"], color="C2", label="tracker: mean link error")
+    if not np.isnan(a["model_error"]).all():
+        ax[2].plot(t, 1e3 * a["model_error"], ".", color="C4", ms=3, label="model: one-step error (free)")
+    ax[2].set_ylabel("mm")
+    ax[2].set_xlabel("control step")
+    if ax[2].lines:
+        ax[2].legend(fontsize=8, loc="upper right")
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run", type=Path, help="a run folder (steps.csv, summary.json, config.json)")
+    p.add_argument("--block", type=int, default=50, help="steps per timeline row")
+    p.add_argument("--label-threshold", type=float, default=0.0,
+                   help="an update is an obstacle label when its min_label is at or below this")
+    p.add_argument("--no-model", action="store_true", help="skip the nominal model's error")
+    p.add_argument("--figure", type=Path, help="also draw the timeline to this PNG")
+    args = p.parse_args(argv)
+    steps = args.run / "steps.csv"
+    if not steps.is_file():
+        raise SystemExit(f"episode_report: {steps} not found (a run folder has steps.csv)")
+    if args.block < 1:
+        raise SystemExit(f"episode_report: --block must be >= 1, got {args.block}")
+    rows = list(csv.DictReader(steps.open()))
+    if not rows:
+        raise SystemExit(f"episode_report: {steps} has no steps")
+    summary_path = args.run / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    task = str(summary.get("task") or json.loads((args.run / "config.json").read_text())["config"]["task"])
+    condition = config_variant(args.run, summary) or ""
+    predict = None if args.no_model else robustness_table.load_nominal(task)
+    a = analyse(rows, task, predict, args.label_threshold)
+    header = (f"{task} / {summary.get('method', '?')} / seed {summary.get('seed', '?')}"
+              f"{' / ' + condition if condition else ''} ({args.run})")
+    print(report(a, args.block, header))
+    if args.figure is not None:
+        print(f"figure: {plot(a, args.figure, header)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""scripts/episode_report.py on a small synthetic episode."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_SPEC = importlib.util.spec_from_file_location(
+    "episode_report", Path(__file__).resolve().parents[1] / "scripts" / "episode_report.py"
+)
+er = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(er)
+
+STEP_M = 0.03
+
+
+def _nominal(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    out = x.copy()
+    out[:, :2] += STEP_M * u
+    return out
+
+
+def _rows(contact: list[int], labels: list[float], gain: float = 1.0, track_off: float = 0.0) -> list[dict]:
+    """A peg episode: the hand moves gain * step_m * u; the estimate is off by ``track_off`` in x."""
+    rows, x = [], np.zeros(5)
+    T = len(contact)
+    for t, (c, lab) in enumerate(zip(contact, labels, strict=True), start=1):
+        u = np.array([1.0, 0.0])
+        x = x.copy()
+        x[:2] += gain * STEP_M * u
+        xe = x.copy()
+        xe[0] += track_off
+        rows.append({"t": str(t), **{f"x{i}": repr(float(v)) for i, v in enumerate(x)},
+                     **{f"xe{i}": repr(float(v)) for i, v in enumerate(xe)},
+                     "u0": "1.0", "u1": "0.0", "in_contact": str(c), "distance": repr(0.5 - 0.01 * t),
+                     "success": "1" if t == T else "0", "min_label": repr(lab),
+                     "est_event": "fallback" if t == 3 else "ok", "info_ik_clipped": "1" if t < 3 else "0"})
+    return rows
+
+
+def test_totals_name_the_contact_the_phantom_labels_the_tracker_and_the_model() -> None:
+    contact = [0, 0, 1, 1, 0, 0, 0, 1]
+    labels = [1.0, -0.2, 0.0, -1.0, 0.5, -0.1, 1.0, 1.0]
+    a = er.analyse(_rows(contact, labels, gain=1.2, track_off=0.04), "peg-t", _nominal)
+    assert a["steps"] == 8 and a["success"] and a["final_distance"] == pytest.approx(0.42)
+    got = (a["contact_steps"], a["contact_stretches"], a["first_contact"], a["longest_contact"])
+    assert got == (3, 2, 3, 2)
+    # free steps: 1, 2, 6, 7 (5 follows a contact step); obstacle-labelled among them: 2 and 6
+    assert (a["free_steps"], a["phantom_steps"], a["first_phantom"]) == (4, 2, 2)
+    assert a["contact_obstacle_steps"] == 2  # steps 3 (label 0) and 4
+    assert a["track_mean_m"] == pytest.approx(0.04) and a["track_lost_steps"] == 8
+    assert a["estimator_events"] == {"fallback": 1} and a["clipped"] == {"ik": 2}
+    # free transitions 1->2, 5->6, 6->7: the gain's 0.2 x 3 cm each
+    assert a["model_transitions"] == 3 and a["model_mean_m"] == pytest.approx(0.2 * STEP_M)
+    assert np.flatnonzero(~np.isnan(a["model_error"])).tolist() == [1, 5, 6]
+    text = er.report(a, block=4)
+    assert "SUCCESS after 8 steps, 42.0 cm from the goal" in text
+    assert "phantom obstacles: 2 of 4 free-space steps (50.0 %) had an obstacle label, first at step 2" \
+        in text
+    assert "| 1-4 | 2 | 1 (2) | 46.0 | 40.0 | 6.0 |" in text and "| 5-8 | 1 | 1 (2) |" in text
+
+
+def test_a_run_without_labels_or_estimate_says_so() -> None:
+    rows = [{k: v for k, v in r.items() if not k.startswith("xe") and k != "min_label"}
+            for r in _rows([0, 0, 0], [1.0] * 3)]
+    a = er.analyse(rows, "peg-t", None)
+    text = er.report(a)
+    assert "(this method records no labels)" in text and "tracker: - (the simulator's state)" in text
+    assert "nominal model" not in text
+
+
+def test_cli_reads_a_folder_and_draws_the_timeline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = _rows([0, 1, 1, 0, 0], [1.0, -1.0, -1.0, 1.0, -0.5], track_off=0.01)
+    with (tmp_path / "steps.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (tmp_path / "summary.json").write_text(json.dumps({"task": "peg-t", "method": "gpis", "seed": 4}))
+    assert er.main([str(tmp_path), "--no-model", "--figure", str(tmp_path / "r.png")]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("peg-t / gpis / seed 4") and "figure:" in out
+    assert (tmp_path / "r.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit, match="steps.csv not found"):
+        er.main([str(tmp_path / "nowhere")])
+    with pytest.raises(SystemExit, match="--block must be >= 1"):
+        er.main([str(tmp_path), "--block", "0", "--no-model"])
