@@ -15,7 +15,9 @@ from the task's defaults; "nominal" for none). Per condition and method:
   out of contact), the mean Euclidean error per component (link centre, or the peg's hand), mm;
 * the share of free-space steps labelled obstacle: steps whose transition was out of contact in
   the simulator (``in_contact`` 0 in the step and the one before) and whose GPIS update held a
-  label at or below ``--label-threshold`` (``min_label``; 0: on or inside an obstacle);
+  label at or below ``--label-threshold`` (``min_label``; 0: on or inside an obstacle), and the
+  same share split into the steps whose command the robot clipped (IK, workspace, control bound:
+  the model predicts the commanded motion, so these read as obstacles without one) and the others;
 * the phantom obstacle volume of ``summary.json["surface"]`` (the method's own region, cm^3, or
   cm^2 on a planar grid), median over the trials that have it;
 * against the nominal condition on the common seeds (``scripts/paired_seeds.py``): seeds that
@@ -52,7 +54,8 @@ _SPEC.loader.exec_module(paired_seeds)
 NOMINAL = "nominal"
 #: the per-trial columns of ``robustness_trials.csv``
 TRIAL_COLUMNS = ("task", "method", "condition", "seed", "success", "steps", "error_sum_m",
-                 "error_n", "free_steps", "free_obstacle_steps", "phantom")
+                 "error_n", "free_steps", "free_obstacle_steps", "free_clipped_steps",
+                 "free_clipped_obstacle_steps", "phantom")
 #: components per task (the GPIS's: 25 rope links, the peg's hand)
 COMPONENTS = {"rope": 25}
 
@@ -117,16 +120,31 @@ def one_step_errors(rows: Sequence[dict[str, str]], predict: Predict, n_componen
     return one_step_error_matrix(rows, predict, n_components)[1].ravel()
 
 
-def free_space_labels(rows: Sequence[dict[str, str]], threshold: float = 0.0) -> tuple[int, int]:
+#: steps.csv columns that flag a command the robot did not execute as given (the rope's IK
+#: and workspace limits, the control bound)
+CLIP_COLUMNS = ("info_ik_clipped", "info_workspace_clipped", "info_u_clipped")
+
+
+def clipped(row: dict[str, str]) -> bool:
+    """Whether the step's command was clipped (any of :data:`CLIP_COLUMNS`)."""
+    return any(row.get(k) not in (None, "") and float(row[k]) > 0 for k in CLIP_COLUMNS)
+
+
+def free_space_labels(rows: Sequence[dict[str, str]], threshold: float = 0.0,
+                      only_clipped: bool = False) -> tuple[int, int]:
     """(free-space steps labelled obstacle, free-space steps) of a run: a step is in free space
     when it and the step before are out of contact (``in_contact``), labelled obstacle when its
-    ``min_label`` is at or below ``threshold``; (0, 0) for a method that records no labels."""
+    ``min_label`` is at or below ``threshold``; (0, 0) for a method that records no labels.
+    ``only_clipped`` counts the steps whose command was clipped (:func:`clipped`) only: the
+    nominal model predicts the commanded motion, so those read as obstacles without one."""
     if not rows or "min_label" not in rows[0]:
         return 0, 0
     contact = [float(r["in_contact"]) > 0 for r in rows]
     labelled = free = 0
     for t, r in enumerate(rows):
         if contact[t] or (t > 0 and contact[t - 1]) or r.get("min_label") in (None, ""):
+            continue
+        if only_clipped and not clipped(r):
             continue
         free += 1
         labelled += float(r["min_label"]) <= threshold
@@ -162,7 +180,8 @@ def trial_record(row: dict[str, Any], folder: Path | None, predict: Predict | No
         "task": task, "method": str(row["method"]), "condition": row_variant(row) or NOMINAL,
         "seed": int(row["seed"]), "success": bool(row["success"]) and str(row["success"]) != "False",
         "steps": int(float(row["steps"])), "error_sum_m": "", "error_n": "", "free_steps": "",
-        "free_obstacle_steps": "", "phantom": phantom(row),
+        "free_obstacle_steps": "", "free_clipped_steps": "", "free_clipped_obstacle_steps": "",
+        "phantom": phantom(row),
     }
     steps = folder / "steps.csv" if folder is not None else None
     if steps is not None and steps.is_file():
@@ -173,6 +192,8 @@ def trial_record(row: dict[str, Any], folder: Path | None, predict: Predict | No
         lab, free = free_space_labels(rows, threshold)
         if "min_label" in (rows[0] if rows else {}):
             rec["free_obstacle_steps"], rec["free_steps"] = lab, free
+            lab, free = free_space_labels(rows, threshold, only_clipped=True)
+            rec["free_clipped_obstacle_steps"], rec["free_clipped_steps"] = lab, free
     return rec
 
 
@@ -212,7 +233,8 @@ def _typed(r: dict[str, str]) -> dict[str, Any]:
     out["seed"], out["steps"] = int(r["seed"]), int(float(r["steps"]))
     out["success"] = r["success"] in ("True", "true", "1")
     out["phantom"] = float(r["phantom"]) if r.get("phantom") not in (None, "") else None
-    for k in ("error_sum_m", "error_n", "free_steps", "free_obstacle_steps"):
+    for k in ("error_sum_m", "error_n", "free_steps", "free_obstacle_steps", "free_clipped_steps",
+              "free_clipped_obstacle_steps"):
         out[k] = "" if r.get(k) in (None, "") else float(r[k])
     return out
 
@@ -236,6 +258,9 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         with_lab = [r for r in recs if r["free_steps"] not in ("", None)]
         free = sum(float(r["free_steps"]) for r in with_lab)
         share = sum(float(r["free_obstacle_steps"]) for r in with_lab) / free if free else None
+        with_clip = [r for r in recs if r.get("free_clipped_steps") not in ("", None)]
+        clip_free = sum(float(r["free_clipped_steps"]) for r in with_clip)
+        clip_lab = sum(float(r["free_clipped_obstacle_steps"]) for r in with_clip)
         ph = [r["phantom"] for r in recs if r["phantom"] is not None]
         pair = None
         nominal = groups.get((task, NOMINAL, method))
@@ -248,6 +273,8 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "task": task, "condition": cond, "method": method, "trials": n, "successes": k,
             "success_lo": lo, "success_hi": hi, "steps_mean": mean, "steps_half": half,
             "error_mm": error_mm, "free_obstacle_share": share, "free_steps": free,
+            "free_clipped_steps": clip_free if with_clip else None,
+            "free_clipped_obstacle_steps": clip_lab if with_clip else None,
             "phantom_median": float(np.median(ph)) if ph else None, "phantom_trials": len(ph),
             "paired": pair,
         })
@@ -273,6 +300,13 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
                 f" ± {r['steps_half']:.1f}" if not math.isnan(r["steps_half"]) else "")
             share = "-" if r["free_obstacle_share"] is None else (
                 f"{100 * r['free_obstacle_share']:.1f} % of {r['free_steps']:.0f}")
+            cf = r.get("free_clipped_steps")
+            if share != "-" and cf:  # the clipped steps' share, and the others'
+                lab_all = r["free_obstacle_share"] * r["free_steps"]
+                cl = r["free_clipped_obstacle_steps"]
+                rest = r["free_steps"] - cf
+                other = f"{100 * (lab_all - cl) / rest:.1f} %" if rest else "-"
+                share += f" (clipped {100 * cl / cf:.1f} % of {cf:.0f}, others {other})"
             ph = "-" if r["phantom_median"] is None else f"{r['phantom_median']:.1f} ({r['phantom_trials']})"
             p = r["paired"]
             if p is None:

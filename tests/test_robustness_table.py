@@ -188,3 +188,16 @@ def test_seeds_keeps_the_first_ten_of_a_longer_row(
     assert "seeds must be A-B or A" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="no finished trials with seeds 40-49 in"):
         rt.main([str(rows), "--seeds", "40-49"])
+
+
+def test_free_space_labels_split_by_clipped_commands() -> None:
+    rows = _steps(1.0, [0, 0, 0, 0, 0, 0], [-1.0, -1.0, 1.0, -1.0, 1.0, 1.0])
+    for t, r in enumerate(rows):
+        r["info_workspace_clipped"] = "1" if t < 3 else "0"
+    assert rt.free_space_labels(rows) == (3, 6)
+    assert rt.free_space_labels(rows, only_clipped=True) == (2, 3)
+    rec = rt.trial_record({"task": "peg-t", "method": "gpis", "seed": 0, "success": False, "steps": 6},
+                          None, None, 0.0)
+    rec.update(free_steps=6, free_obstacle_steps=3, free_clipped_steps=3, free_clipped_obstacle_steps=2)
+    md = rt.markdown(rt.summarise([rec]))
+    assert "50.0 % of 6 (clipped 66.7 % of 3, others 33.3 %)" in md
