@@ -680,6 +680,13 @@ def test_a_full_disk_names_the_folder_and_marks_it(tmp_path):
 
 # 10. the smaller ones
 
+def test_observe_action_applied_needs_a_task_that_reports_it(capsys, tmp_path):
+    err = _fails(capsys, ["run", "--task", "peg-t", "--max-steps", "2", "--quiet", "--set",
+                          "observe_action=applied", "--out", str(tmp_path)], "observe_action='applied'")
+    assert "does not report the control it applied" in err and not any(tmp_path.iterdir())
+    _fails(capsys, ["config", "--task", "rope", "--set", "observe_action=executed"], "observe_action")
+
+
 def test_env_options_of_the_peg_are_accepted(capsys):
     argv = ["config", "--task", "peg-t", "--set", "env.substeps=12", "--set", "env.sample_substep=3"]
     assert main(argv) == 0

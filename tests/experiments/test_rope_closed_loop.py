@@ -66,3 +66,40 @@ def test_rope_baselines_run(tmp_path, method):
     s = run_episode(make_config("rope", method, 1, over), tmp_path, progress=False)
     assert s["steps"] == 3 and np.isfinite(s["final_distance"])
 
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("mode", ["commanded", "applied"])
+def test_observe_action_tells_the_controller_the_command_or_what_the_robot_executed(
+    tmp_path, monkeypatch, mode
+):
+    from online_gpis.control.gpis_mppi import GPISMPPIController as GPISMPPI
+    from online_gpis.tasks.rope.env import RopeEnv
+
+    told, applied, commanded = [], [], []
+    observe, step = GPISMPPI.observe, RopeEnv.step
+
+    def spy_observe(self, state, action, next_state, frame=None):
+        told.append(action.detach().double().cpu().numpy().copy())
+        return observe(self, state, action, next_state, frame)
+
+    def spy_step(self, action):
+        out = step(self, action)
+        commanded.append(np.asarray(action, dtype=np.float64).copy())
+        applied.append(out[-1]["u_applied"].copy())
+        return out
+
+    monkeypatch.setattr(GPISMPPI, "observe", spy_observe)
+    monkeypatch.setattr(RopeEnv, "step", spy_step)
+    # a workspace 2 cm deep round the tools' start height: the box cuts the commands' z motion
+    box = ["env.workspace_low=[0.3,-0.6,0.69]", "env.workspace_high=[0.9,0.6,0.71]"]
+    cfg = make_config("rope", "gpis", 0, [*SMALL, "max_steps=4", "estimator=true",
+                                          f"observe_action={mode}", *box])
+    run_episode(cfg, tmp_path, progress=False)
+    assert len(told) == 4
+    rows = list(csv.DictReader(open(tmp_path / "steps.csv")))
+    assert ("ua0" in rows[0]) == (mode == "applied")
+    expect = applied if mode == "applied" else commanded
+    for got, want in zip(told, expect, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-8)  # the controller's float32
+    assert max(np.abs(a - c).max() for a, c in zip(applied, commanded, strict=True)) > 1e-3

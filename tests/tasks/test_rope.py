@@ -205,6 +205,9 @@ def test_ik_reaches_targets_and_flags_unreachable(env):
     assert ((res.q >= env.ik.lower) & (res.q <= env.ik.upper)).all()
     for _ in range(5):
         _, _, _, _, info = env.step(np.array([-0.02, 0.01, 0.02, -0.01, -0.02, 0.02]) / 5)
+        # unclipped, the joint targets command the step's displacement within the IK's tolerance
+        np.testing.assert_allclose(info["u_applied"], np.array([-0.02, 0.01, 0.02, -0.01, -0.02, 0.02]) / 5,
+                                   atol=env.config.ik_tol_m)
     for _ in range(5):
         _, _, _, _, info = env.step(np.zeros(6))
     assert info["ik_error_m"] < 1e-3 and not info["ik_clipped"]
@@ -217,6 +220,7 @@ def test_ik_reaches_targets_and_flags_unreachable(env):
         _, _, _, _, info = env.step(np.array([0, 0, -0.02, 0, 0, -0.02]))
     assert info["ik_clipped"] and info["workspace_clipped"]
     assert info["commanded"][:, 2].min() == pytest.approx(env.config.workspace_low[2], abs=1e-3)
+    assert abs(info["u_applied"][2]) < 1e-3 and abs(info["u_applied"][5]) < 1e-3  # at the floor
 
 
 # --------------------------------------------------------------------------- config and data

@@ -76,6 +76,11 @@ class RunConfig:
     estimator: str = "true"
     #: the CDCPD2 rope tracker's settings (estimator "cdcpd"; ``--set cdcpd.tracker.zeta=...``)
     cdcpd: RopeTrackingConfig = field(default_factory=RopeTrackingConfig)
+    #: the control the controller is told a step executed (its labels, eq. 2, and TAMPC's
+    #: prediction error compare the observed motion with the model's for it): "commanded", the
+    #: paper's, or "applied", what the robot executed after its kinematic limits where the task
+    #: reports it (the rope: the workspace box and the IK; ``TaskBinding.applied_action``)
+    observe_action: Literal["commanded", "applied"] = "commanded"
     # --- settings marked NEUTRAL change how a run is recorded or where it runs, not what happens
     #: torch CPU threads (1 is fastest for these small ops on few cores)
     threads: int = field(default=1, metadata=NEUTRAL)
@@ -96,6 +101,8 @@ class RunConfig:
             self.estimator in ESTIMATORS,
             f"unknown estimator {self.estimator!r}; known: {list(ESTIMATORS)}",
         )
+        check(self.observe_action in ("commanded", "applied"),
+              f"observe_action must be 'commanded' or 'applied', got {self.observe_action!r}")
         check(self.max_steps >= 1, f"max_steps must be >= 1, got {self.max_steps}")
         check(self.threads >= 1, f"threads must be >= 1, got {self.threads}")
         check(0 <= self.seed < 2**32, f"seed must be in [0, 2**32), got {self.seed}")
@@ -215,6 +222,9 @@ def check_binding(cfg: RunConfig, binding: TaskBinding) -> None:
     clip what steps.csv records). Raises ConfigError naming the option."""
     if cfg.video and binding.snapshot is None:
         raise ConfigError(f"video: task {cfg.task!r} cannot render a video (it has no camera view)")
+    if cfg.observe_action == "applied" and binding.applied_action is None:
+        raise ConfigError(f"observe_action='applied': task {cfg.task!r} does not report the control "
+                          "it applied (it executes its commands as given); use 'commanded'")
     space = getattr(binding.env, "action_space", None)
     low, high = getattr(space, "low", None), getattr(space, "high", None)
     if low is None or high is None:
@@ -524,7 +534,11 @@ def _run_bound(
             check_finite("the state estimate", est, steps)
             x_next = torch.as_tensor(est, dtype=dtype)
             t_c = time.perf_counter()
-            ctrl.observe(x, u, x_next, frame)
+            # the control the controller is told of: the command, or what the robot executed
+            # (observe_action "applied"; check_binding: the task reports it)
+            u_told = (torch.as_tensor(binding.applied_action(info)).to(u)
+                      if cfg.observe_action == "applied" else u)
+            ctrl.observe(x, u_told, x_next, frame)
             success = bool(info.get("success", terminated))
             u_next = ctrl.command(x_next) if not success else torch.zeros_like(u)
             t_c = time.perf_counter() - t_c
@@ -532,6 +546,8 @@ def _run_bound(
             row = {"t": steps}
             row.update({f"x{i}": float(v) for i, v in enumerate(obs)})
             row.update({f"u{i}": float(v) for i, v in enumerate(u.tolist())})
+            if u_told is not u:  # the executed control the controller was told of
+                row.update({f"ua{i}": float(v) for i, v in enumerate(u_told.tolist())})
             row.update(
                 in_contact=int(bool(info.get("in_contact", False))),
                 distance=float(info.get("distance", np.nan)),

@@ -102,6 +102,10 @@ class TaskBinding:
         error_scale: (nx,) the nominal dynamics' mean absolute one-step error per state entry as
             the controller sees the state (through the run's estimator); ``None``: the model's
             own (its ``mean_abs_error``). TAMPC's prediction-error test divides by it.
+        applied_action: ``applied_action(info) -> (nu,)``, the control the robot executed in a
+            step as it knows it (the rope: the tool displacement its joint targets command after
+            the workspace and IK limits), for ``RunConfig.observe_action="applied"``; ``None``:
+            the task executes its commands as given (or cannot say).
     """
 
     env: Any
@@ -119,6 +123,7 @@ class TaskBinding:
     voxel_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     snapshot: Callable[[Any], np.ndarray] | None = None
     error_scale: torch.Tensor | None = None
+    applied_action: Callable[[dict[str, Any]], np.ndarray] | None = None
 
     def sense(self, info: dict[str, Any]) -> Sensors:
         """What the robot senses now: the camera frame (``render``) and its proprioception."""

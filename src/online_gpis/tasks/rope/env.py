@@ -67,7 +67,8 @@ class RopeEnv(gym.Env):
     Spaces:
         observation: ``Box(-inf, inf, (81,), float64)``, the state ``X``.
         action: ``Box(-step_limit_m, step_limit_m, (6,), float64)``; actions outside are clipped
-            (``info["u_clipped"]``).
+            (``info["u_clipped"]``). ``info["u_applied"]`` (6,) is the tool displacement the
+            step's joint targets command after that bound, the workspace box and the IK.
 
     Attributes:
         goal: (3,) goal centre (m); ``goal_radius``: its radius (m).
@@ -193,6 +194,7 @@ class RopeEnv(gym.Env):
         lim = self.config.step_limit_m
         u_clipped = bool((np.abs(u) > lim).any())
         u = np.clip(u, -lim, lim)
+        before = self._p_cmd.copy()
         ws_clipped, ik_err = self._move(self._p_cmd + u.reshape(2, 3))
         self._steps += 1
         # MuJoCo resets an unstable simulation itself; that step's state is void, say so
@@ -200,6 +202,9 @@ class RopeEnv(gym.Env):
         obs = self._observe()
         ik_clipped = ws_clipped or ik_err > self.config.ik_tol_m
         info = self._info(obs, u_clipped, ik_err, ik_clipped, ws_clipped)
+        # the displacement the joint targets command after the step bound, the workspace and the
+        # IK (6,): u itself unless a limit cut it (RunConfig.observe_action="applied")
+        info["u_applied"] = (self._p_cmd - before).reshape(-1)
         if self.config.frame_drop_p > 0:  # this step's camera frame is lost (camera_frame: None)
             self._frame_lost = bool(self._sensor().random() < self.config.frame_drop_p)
             info["frame_dropped"] = self._frame_lost

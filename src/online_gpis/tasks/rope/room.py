@@ -77,6 +77,11 @@ def bind(cfg: TaskSettings) -> TaskBinding:
     def proprioception(e: RopeEnv, info: dict[str, Any]) -> dict[str, np.ndarray]:
         return {"tools": info["grippers"]}  # (2, 3): the robot knows its tool centre points
 
+    def applied_action(info: dict[str, Any]) -> np.ndarray:
+        # the commanded motion after the kinematic limits, not the measured tool motion: a tool
+        # that stalls against the caught rope is the obstacle evidence eq. 2 must keep
+        return np.asarray(info["u_applied"], dtype=np.float64)
+
     def snapshot(e: RopeEnv) -> np.ndarray:
         return np.concatenate([e.render_rgb("fixed", 320, 240), e.render_rgb("side", 320, 240)], 1)
 
@@ -89,6 +94,7 @@ def bind(cfg: TaskSettings) -> TaskBinding:
             error_scale(model, cfg.estimator, env.nx, rc.n_links, cfg.tampc.default_error_scale)
             if cfg.method == "tampc" else None
         ),
+        applied_action=applied_action,
     )
 
 
