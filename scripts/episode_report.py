@@ -12,9 +12,10 @@ causes, and each leaves its own trace in the run folder's ``steps.csv``:
 * **tracker loss**: the tracked rope (``xe*`` columns) far from the simulator's (``x*``): the mean
   link error per step, and the tracker's events (fallbacks, empty or failed frames);
 * **model error without obstacles**: the nominal model's one-step error on free-space
-  transitions of the simulator's state (the shipped MLP or peg model from ``x*`` and ``u*``;
-  ``--no-model`` skips loading it). On the rope, steps where the robot clipped the command (IK,
-  workspace) count here too: the model predicts the commanded motion.
+  transitions of the simulator's state (the shipped MLP or peg model from ``x*`` and the control
+  the controller was told of: ``ua*`` in an ``observe_action=applied`` run, else ``u*``;
+  ``--no-model`` skips loading it). On the rope, steps where the robot cut the command
+  (workspace, IK) count here too: the model predicts the commanded motion.
 
 It prints the outcome, the contact history, those three, and the robot's clipping counts, then
 a timeline in blocks of ``--block`` steps. ``--figure`` draws the same over time. It reads the
@@ -62,12 +63,31 @@ def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+def _clip_counts(rows: Sequence[dict[str, str]]) -> dict[str, int]:
+    """Steps whose command was cut, by what: the workspace box, the IK alone (the env's
+    ``ik_clipped`` also holds every workspace cut), the control bound."""
+    have = set(rows[0]) if rows else set()
+    out = {}
+    ws = _col(rows, "info_workspace_clipped", 0.0) > 0
+    if "info_workspace_clipped" in have:
+        out["workspace"] = int(ws.sum())
+    if "info_ik_clipped" in have:
+        out["IK alone"] = int(((_col(rows, "info_ik_clipped", 0.0) > 0) & ~ws).sum())
+    if "info_u_clipped" in have:
+        out["control bound"] = int((_col(rows, "info_u_clipped", 0.0) > 0).sum())
+    return out
+
+
 def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.ndarray | None:
-    """Mean tracked-component error per step (T,) m, ``None`` without a state estimate (``xe*``)."""
+    """Mean tracked-component error per step (T,) m; ``None`` without a state estimate (no
+    ``xe*`` columns) or when the estimate is the simulator's state (``estimator=true`` runs
+    record ``xe*`` equal to ``x*``)."""
     if not rows or "xe0" not in rows[0]:
         return None
     x = robustness_table._floats(rows, "x")[:, : 3 * n_components]
     xe = robustness_table._floats(rows, "xe")[:, : 3 * n_components]
+    if np.array_equal(x, xe):
+        return None
     d = (x - xe).reshape(len(rows), n_components, 3)
     return np.linalg.norm(d, axis=-1).mean(axis=1)
 
@@ -87,6 +107,8 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
     free = ~contact & ~np.concatenate([[False], contact[:-1]])
     has_labels = bool(rows) and "min_label" in rows[0]
     min_label = _col(rows, "min_label") if has_labels else np.full(T, np.nan)
+    if has_labels:  # a step without an update is not counted (as robustness_table does)
+        free &= ~np.isnan(min_label)
     obstacle = ~np.isnan(min_label) & (min_label <= threshold)
     track = tracking_errors(rows, n)
     model = np.full(T, np.nan)
@@ -113,8 +135,7 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         "first_phantom": int(t[np.flatnonzero(phantom)[0]]) if phantom.any() else None,
         "contact_obstacle_steps": int((obstacle & contact).sum()),
         "estimator_events": dict(events),
-        "clipped": {k: int((_col(rows, f"info_{k}_clipped", 0.0) > 0).sum())
-                    for k in ("ik", "workspace", "u") if rows and f"info_{k}_clipped" in rows[0]},
+        "clipped": _clip_counts(rows),
     }
     if track is not None:
         out.update(track_mean_m=float(track.mean()), track_max_m=float(track.max()),

@@ -16,8 +16,9 @@ from the task's defaults; "nominal" for none). Per condition and method:
 * the share of free-space steps labelled obstacle: steps whose transition was out of contact in
   the simulator (``in_contact`` 0 in the step and the one before) and whose GPIS update held a
   label at or below ``--label-threshold`` (``min_label``; 0: on or inside an obstacle), and the
-  same share split into the steps whose command the robot clipped (IK, workspace, control bound:
-  the model predicts the commanded motion, so these read as obstacles without one) and the others;
+  same share split into the steps whose command the robot cut (workspace, IK, control bound: the
+  model predicts the commanded motion, so a cut step can read as an obstacle without one) and
+  the others, over the trials whose steps.csv flags the cuts;
 * the phantom obstacle volume of ``summary.json["surface"]`` (the method's own region, cm^3, or
   cm^2 on a planar grid), median over the trials that have it;
 * against the nominal condition on the common seeds (``scripts/paired_seeds.py``): seeds that
@@ -104,7 +105,8 @@ def one_step_error_matrix(rows: Sequence[dict[str, str]], predict: Predict,
     empty = (np.zeros(0, dtype=int), np.zeros((0, n_components)))
     if len(rows) < 2:
         return empty
-    x, u = _floats(rows, "x"), _floats(rows, "u")  # (T, nx), (T, nu)
+    # the control the controller was told of: ua* in an observe_action="applied" run
+    x, u = _floats(rows, "x"), _floats(rows, "ua" if "ua0" in rows[0] else "u")  # (T, nx), (T, nu)
     contact = np.array([float(r["in_contact"]) > 0 for r in rows])
     free = ~contact[:-1] & ~contact[1:]  # (T - 1,)
     if not free.any():
@@ -192,8 +194,9 @@ def trial_record(row: dict[str, Any], folder: Path | None, predict: Predict | No
         lab, free = free_space_labels(rows, threshold)
         if "min_label" in (rows[0] if rows else {}):
             rec["free_obstacle_steps"], rec["free_steps"] = lab, free
-            lab, free = free_space_labels(rows, threshold, only_clipped=True)
-            rec["free_clipped_obstacle_steps"], rec["free_clipped_steps"] = lab, free
+            if any(k in rows[0] for k in CLIP_COLUMNS):  # else unknown, not "never clipped"
+                lab, free = free_space_labels(rows, threshold, only_clipped=True)
+                rec["free_clipped_obstacle_steps"], rec["free_clipped_steps"] = lab, free
     return rec
 
 
@@ -258,9 +261,12 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         with_lab = [r for r in recs if r["free_steps"] not in ("", None)]
         free = sum(float(r["free_steps"]) for r in with_lab)
         share = sum(float(r["free_obstacle_steps"]) for r in with_lab) / free if free else None
-        with_clip = [r for r in recs if r.get("free_clipped_steps") not in ("", None)]
+        # the split over the trials that know their clipped steps, from their own counts
+        with_clip = [r for r in with_lab if r.get("free_clipped_steps") not in ("", None)]
         clip_free = sum(float(r["free_clipped_steps"]) for r in with_clip)
         clip_lab = sum(float(r["free_clipped_obstacle_steps"]) for r in with_clip)
+        split_free = sum(float(r["free_steps"]) for r in with_clip)
+        split_lab = sum(float(r["free_obstacle_steps"]) for r in with_clip)
         ph = [r["phantom"] for r in recs if r["phantom"] is not None]
         pair = None
         nominal = groups.get((task, NOMINAL, method))
@@ -275,6 +281,8 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "error_mm": error_mm, "free_obstacle_share": share, "free_steps": free,
             "free_clipped_steps": clip_free if with_clip else None,
             "free_clipped_obstacle_steps": clip_lab if with_clip else None,
+            "split_free_steps": split_free if with_clip else None,
+            "split_free_obstacle_steps": split_lab if with_clip else None,
             "phantom_median": float(np.median(ph)) if ph else None, "phantom_trials": len(ph),
             "paired": pair,
         })
@@ -301,11 +309,11 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
             share = "-" if r["free_obstacle_share"] is None else (
                 f"{100 * r['free_obstacle_share']:.1f} % of {r['free_steps']:.0f}")
             cf = r.get("free_clipped_steps")
-            if share != "-" and cf:  # the clipped steps' share, and the others'
-                lab_all = r["free_obstacle_share"] * r["free_steps"]
+            if share != "-" and cf:  # the clipped steps' share, and the others' (same trials)
                 cl = r["free_clipped_obstacle_steps"]
-                rest = r["free_steps"] - cf
-                other = f"{100 * (lab_all - cl) / rest:.1f} %" if rest else "-"
+                rest = r["split_free_steps"] - cf
+                other = (f"{100 * (r['split_free_obstacle_steps'] - cl) / rest:.1f} % of {rest:.0f}"
+                         if rest else "-")
                 share += f" (clipped {100 * cl / cf:.1f} % of {cf:.0f}, others {other})"
             ph = "-" if r["phantom_median"] is None else f"{r['phantom_median']:.1f} ({r['phantom_trials']})"
             p = r["paired"]

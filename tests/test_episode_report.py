@@ -54,7 +54,7 @@ def test_totals_name_the_contact_the_phantom_labels_the_tracker_and_the_model() 
     assert (a["free_steps"], a["phantom_steps"], a["first_phantom"]) == (4, 2, 2)
     assert a["contact_obstacle_steps"] == 2  # steps 3 (label 0) and 4
     assert a["track_mean_m"] == pytest.approx(0.04) and a["track_lost_steps"] == 8
-    assert a["estimator_events"] == {"fallback": 1} and a["clipped"] == {"ik": 2}
+    assert a["estimator_events"] == {"fallback": 1} and a["clipped"] == {"IK alone": 2}
     # free transitions 1->2, 5->6, 6->7: the gain's 0.2 x 3 cm each
     assert a["model_transitions"] == 3 and a["model_mean_m"] == pytest.approx(0.2 * STEP_M)
     assert np.flatnonzero(~np.isnan(a["model_error"])).tolist() == [1, 5, 6]
@@ -63,6 +63,14 @@ def test_totals_name_the_contact_the_phantom_labels_the_tracker_and_the_model() 
     assert "phantom obstacles: 2 of 4 free-space steps (50.0 %) had an obstacle label, first at step 2" \
         in text
     assert "| 1-4 | 2 | 1 (2) | 46.0 | 40.0 | 6.0 |" in text and "| 5-8 | 1 | 1 (2) |" in text
+
+
+def test_an_estimate_equal_to_the_state_is_the_simulators_and_cut_kinds_are_told_apart() -> None:
+    rows = _rows([0, 0, 0], [1.0] * 3)
+    for r in rows:
+        r["info_workspace_clipped"] = r["info_ik_clipped"]  # the env's IK flag holds every cut
+    assert er.analyse(rows, "peg-t", None)["track_error"] is None  # xe == x: estimator=true
+    assert er.analyse(rows, "peg-t", None)["clipped"] == {"workspace": 2, "IK alone": 0}
 
 
 def test_a_run_without_labels_or_estimate_says_so() -> None:

@@ -200,4 +200,12 @@ def test_free_space_labels_split_by_clipped_commands() -> None:
                           None, None, 0.0)
     rec.update(free_steps=6, free_obstacle_steps=3, free_clipped_steps=3, free_clipped_obstacle_steps=2)
     md = rt.markdown(rt.summarise([rec]))
-    assert "50.0 % of 6 (clipped 66.7 % of 3, others 33.3 %)" in md
+    assert "50.0 % of 6 (clipped 66.7 % of 3, others 33.3 % of 3)" in md
+    # a trial that does not know its cuts (an older file) stays out of the split, not "others"
+    old = dict(rec, seed=1, free_steps=10, free_obstacle_steps=0, free_clipped_steps="",
+               free_clipped_obstacle_steps="")
+    md = rt.markdown(rt.summarise([rec, old]))
+    assert "18.8 % of 16 (clipped 66.7 % of 3, others 33.3 % of 3)" in md
+    # a steps.csv without the cut flags records them as unknown
+    assert rt.trial_record({"task": "peg-t", "method": "gpis", "seed": 0, "success": False, "steps": 6},
+                           None, None, 0.0)["free_clipped_steps"] == ""

@@ -207,7 +207,7 @@ def test_ik_reaches_targets_and_flags_unreachable(env):
         _, _, _, _, info = env.step(np.array([-0.02, 0.01, 0.02, -0.01, -0.02, 0.02]) / 5)
         # unclipped, the joint targets command the step's displacement within the IK's tolerance
         np.testing.assert_allclose(info["u_applied"], np.array([-0.02, 0.01, 0.02, -0.01, -0.02, 0.02]) / 5,
-                                   atol=env.config.ik_tol_m)
+                                   atol=1e-3)
     for _ in range(5):
         _, _, _, _, info = env.step(np.zeros(6))
     assert info["ik_error_m"] < 1e-3 and not info["ik_clipped"]

@@ -76,8 +76,8 @@ class RunConfig:
     estimator: str = "true"
     #: the CDCPD2 rope tracker's settings (estimator "cdcpd"; ``--set cdcpd.tracker.zeta=...``)
     cdcpd: RopeTrackingConfig = field(default_factory=RopeTrackingConfig)
-    #: the control the controller is told a step executed (its labels, eq. 2, and TAMPC's
-    #: prediction error compare the observed motion with the model's for it): "commanded", the
+    #: the control the controller's ``observe()`` is told a step executed (the labels of eq. 2
+    #: and every use TAMPC makes of the observed step; docs/rope_task.md): "commanded", the
     #: paper's, or "applied", what the robot executed after its kinematic limits where the task
     #: reports it (the rope: the workspace box and the IK; ``TaskBinding.applied_action``)
     observe_action: Literal["commanded", "applied"] = "commanded"
