@@ -17,6 +17,10 @@ causes, and each leaves its own trace in the run folder's ``steps.csv``:
   ``--no-model`` skips loading it). On the rope, steps where the robot cut the command
   (workspace, IK) count here too: the model predicts the commanded motion.
 
+A TAMPC episode (a ``mode`` column) also gets its modes: the steps in each, the first step that
+left nominal mode, the recoveries, and the nominal speed ``v_nom`` its stuck test compares with
+(0 when it never moved in nominal mode: then the test never fires and it never recovers).
+
 It prints the outcome, the contact history, those three, and the robot's clipping counts, then
 a timeline in blocks of ``--block`` steps. ``--figure`` draws the same over time. It reads the
 folder only: nothing is rerun.
@@ -78,6 +82,29 @@ def _clip_counts(rows: Sequence[dict[str, str]]) -> dict[str, int]:
     return out
 
 
+def tampc_modes(rows: Sequence[dict[str, str]]) -> dict[str, Any] | None:
+    """TAMPC's mode history (``mode``, ``n_recoveries``, ``v_nom`` columns), ``None`` for others.
+
+    Returns the steps per mode (``counts``), the first step taken outside nominal mode
+    (``first_non_nominal``, ``None`` if none), the recoveries entered (``recoveries``, the last
+    row's count), ``v_nom`` at the end (m per step) and ``steps_without_v_nom``: steps taken in
+    local mode while ``v_nom`` was 0, when TAMPC's stuck test cannot fire.
+    """
+    if not rows or "mode" not in rows[0]:
+        return None
+    modes = [r["mode"] for r in rows]
+    v_nom = _col(rows, "v_nom", 0.0)
+    t = _col(rows, "t")
+    first = next((int(t[i]) for i, m in enumerate(modes) if m != "nominal"), None)
+    return {
+        "counts": {m: modes.count(m) for m in ("nominal", "local", "recovery")},
+        "first_non_nominal": first,
+        "recoveries": int(_col(rows, "n_recoveries", 0.0)[-1]),
+        "v_nom": float(v_nom[-1]),
+        "steps_without_v_nom": int(sum(m == "local" and v <= 0 for m, v in zip(modes, v_nom, strict=True))),
+    }
+
+
 def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.ndarray | None:
     """Mean tracked-component error per step (T,) m; ``None`` without a state estimate (no
     ``xe*`` columns) or when the estimate is the simulator's state (``estimator=true`` runs
@@ -136,6 +163,7 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         "contact_obstacle_steps": int((obstacle & contact).sum()),
         "estimator_events": dict(events),
         "clipped": _clip_counts(rows),
+        "tampc": tampc_modes(rows),
     }
     if track is not None:
         out.update(track_mean_m=float(track.mean()), track_max_m=float(track.max()),
@@ -178,6 +206,15 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
     if "model_mean_m" in a:
         lines.append(f"nominal model, free space: one-step error {_mm(a['model_mean_m'])} mean, "
                      f"{_mm(a['model_max_m'])} max over {a['model_transitions']} transitions")
+    if a.get("tampc"):
+        m = a["tampc"]
+        c = m["counts"]
+        first = "never left nominal mode" if m["first_non_nominal"] is None else \
+            f"first left nominal mode at step {m['first_non_nominal']}"
+        lines.append(f"TAMPC modes: nominal {c['nominal']}, local {c['local']}, recovery {c['recovery']} "
+                     f"steps; {first}; {m['recoveries']} recoveries; v_nom {_mm(m['v_nom'])} per step"
+                     + (f"; {m['steps_without_v_nom']} local steps with v_nom 0 (no nominal motion seen: "
+                        "the stuck test cannot fire)" if m["steps_without_v_nom"] else ""))
     if a["clipped"]:
         lines.append("clipped steps: " + ", ".join(f"{k} {v}" for k, v in a["clipped"].items()))
     lines += ["", "| steps | contact | phantom (free steps) | distance at end (cm) | tracker (mm) "

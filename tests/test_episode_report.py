@@ -99,3 +99,32 @@ def test_cli_reads_a_folder_and_draws_the_timeline(
         er.main([str(tmp_path / "nowhere")])
     with pytest.raises(SystemExit, match="--block must be >= 1"):
         er.main([str(tmp_path), "--block", "0", "--no-model"])
+
+
+@pytest.mark.parametrize(
+    ("modes", "v_nom", "want"),
+    [
+        # left nominal at step 3 with a nominal speed: the stuck test is armed, one recovery
+        (["nominal", "nominal", "local", "local", "recovery"], [0.02, 0.03, 0.03, 0.03, 0.03],
+         "TAMPC modes: nominal 2, local 2, recovery 1 steps; first left nominal mode at step 3; "
+         "1 recoveries; v_nom 30.0 mm per step"),
+        # local from the first step (a world that disagrees with f everywhere): no v_nom, ever
+        (["local"] * 5, [0.0] * 5,
+         "first left nominal mode at step 1; 0 recoveries; v_nom 0.0 mm per step; 5 local steps "
+         "with v_nom 0 (no nominal motion seen: the stuck test cannot fire)"),
+    ],
+)
+def test_tampc_modes_say_when_the_stuck_test_is_disarmed(
+    modes: list[str], v_nom: list[float], want: str
+) -> None:
+    rows = _rows([0] * 5, [1.0] * 5)
+    entered = [m == "recovery" and (i == 0 or modes[i - 1] != "recovery") for i, m in enumerate(modes)]
+    recoveries = np.cumsum(entered)
+    for r, m, v, n in zip(rows, modes, v_nom, recoveries, strict=True):
+        r.pop("min_label")
+        r.update(mode=m, v_nom=repr(v), n_recoveries=str(int(n)))
+    a = er.analyse(rows, "peg-t", None)
+    assert a["tampc"]["counts"] == {k: modes.count(k) for k in ("nominal", "local", "recovery")}
+    assert want in er.report(a)
+    assert er.analyse(_rows([0] * 3, [1.0] * 3), "peg-t", None)["tampc"] is None  # not TAMPC
+    assert "TAMPC modes" not in er.report(er.analyse(_rows([0] * 3, [1.0] * 3), "peg-t", None))
