@@ -92,12 +92,14 @@ def tampc_modes(rows: Sequence[dict[str, str]]) -> dict[str, Any] | None:
     """
     if not rows or "mode" not in rows[0]:
         return None
+    from online_gpis.baselines.tampc import MODES  # imported here: only TAMPC folders need it
+
     modes = [r["mode"] for r in rows]
     v_nom = _col(rows, "v_nom", 0.0)
     t = _col(rows, "t")
     first = next((int(t[i]) for i, m in enumerate(modes) if m != "nominal"), None)
     return {
-        "counts": {m: modes.count(m) for m in ("nominal", "local", "recovery")},
+        "counts": {m: modes.count(m) for m in MODES},
         "first_non_nominal": first,
         "recoveries": int(_col(rows, "n_recoveries", 0.0)[-1]),
         "v_nom": float(v_nom[-1]),
