@@ -17,6 +17,12 @@ causes, and each leaves its own trace in the run folder's ``steps.csv``:
   ``--no-model`` skips loading it). On the rope, steps where the robot cut the command
   (workspace, IK) count here too: the model predicts the commanded motion.
 
+A GPIS-MPPI episode (``cost_J_*`` columns: each term of J = J_g + alpha J_o + J_c + beta J_e
+over the plan's samples, averaged with MPPI's weights) also gets those terms times their weights
+from ``config.json``: which term drove the plan (the goal's pull, or the exploration reward
+beta J_e far from the goal, where the data set leaves the variance high), with the farthest the
+robot went from the goal.
+
 A TAMPC episode (a ``mode`` column) also gets its modes: the steps in each, the first step that
 left nominal mode, the recoveries, and the nominal speed ``v_nom`` its stuck test compares with
 (0 when it never moved in nominal mode: then the test never fires and it never recovers).
@@ -48,6 +54,23 @@ _SPEC.loader.exec_module(robustness_table)
 
 #: a tracked link farther than this from the simulator's counts as lost (m)
 LOST_M = 0.03
+
+#: the logged cost terms (steps.csv ``cost_<name>``) and the config.json weight of each
+COST_TERMS = {"J_g": None, "J_o": "alpha", "J_c": None, "J_e": "beta"}
+
+
+def cost_weights(config: dict[str, Any]) -> dict[str, float]:
+    """Each term's weight in J from a run's ``config.json`` (``config.cost.alpha`` / ``beta``)."""
+    cost = config.get("config", config).get("cost", {})
+    return {k: 1.0 if w is None else float(cost.get(w, np.nan)) for k, w in COST_TERMS.items()}
+
+
+def cost_terms(rows: Sequence[dict[str, str]], weights: dict[str, float] | None) -> dict[str, np.ndarray]:
+    """The plan's weighted cost terms per step, (T,) each, for the ``cost_*`` columns present."""
+    if not rows:
+        return {}
+    weights = weights or {}
+    return {k: weights.get(k, 1.0) * _col(rows, f"cost_{k}") for k in COST_TERMS if f"cost_{k}" in rows[0]}
 
 
 def _col(rows: Sequence[dict[str, str]], key: str, default: float = np.nan) -> np.ndarray:
@@ -122,12 +145,15 @@ def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.nda
 
 
 def analyse(rows: Sequence[dict[str, str]], task: str,
-            predict: robustness_table.Predict | None = None, threshold: float = 0.0) -> dict[str, Any]:
+            predict: robustness_table.Predict | None = None, threshold: float = 0.0,
+            weights: dict[str, float] | None = None) -> dict[str, Any]:
     """The per-step series and the episode's totals (see the module doc).
 
     Returns a dict with the series ``t``, ``distance``, ``contact``, ``free``, ``obstacle_label``
     (T,) (bool where it says so), ``track_error`` (T,) or ``None``, ``model_error`` (T,) (NaN
-    where the transition into the step was not free or without a model), and the totals.
+    where the transition into the step was not free or without a model), ``costs`` (name ->
+    (T,) weighted term, :func:`cost_terms`; ``weights`` from :func:`cost_weights`, 1 when
+    absent), and the totals.
     """
     n = robustness_table.components(task)
     T = len(rows)
@@ -149,11 +175,16 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
     events.pop("ok", None)
     contact_runs = _stretches(contact)
     phantom = obstacle & free
+    distance = _col(rows, "distance")
+    far = int(np.nanargmax(distance)) if T and not np.isnan(distance).all() else None
     out: dict[str, Any] = {
-        "t": t, "distance": _col(rows, "distance"), "contact": contact, "free": free,
+        "t": t, "distance": distance, "contact": contact, "free": free,
         "obstacle_label": obstacle, "track_error": track, "model_error": model,
         "steps": T, "success": bool(T) and _col(rows, "success", 0.0)[-1] > 0,
-        "final_distance": float(_col(rows, "distance")[-1]) if T else float("nan"),
+        "final_distance": float(distance[-1]) if T else float("nan"),
+        "farthest": None if far is None else float(distance[far]),
+        "farthest_step": None if far is None else int(t[far]),
+        "costs": cost_terms(rows, weights),
         "contact_steps": int(contact.sum()),
         "first_contact": int(t[contact_runs[0][0]]) if contact_runs else None,
         "longest_contact": max((n_ for _, n_ in contact_runs), default=0),
@@ -217,10 +248,17 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
                      f"steps; {first}; {m['recoveries']} recoveries; v_nom {_mm(m['v_nom'])} per step"
                      + (f"; {m['steps_without_v_nom']} local steps with v_nom 0 (no nominal motion seen: "
                         "the stuck test cannot fire)" if m["steps_without_v_nom"] else ""))
+    if a["farthest"] is not None:
+        lines.append(f"farthest from the goal: {100 * a['farthest']:.1f} cm at step {a['farthest_step']}")
+    costs = a["costs"]
+    if costs:
+        lines.append("plan cost per step (MPPI-weighted over samples, times the term's weight; mean): "
+                     + ", ".join(f"{_term(k)} {np.nanmean(v):+.3g}" for k, v in costs.items()))
     if a["clipped"]:
         lines.append("clipped steps: " + ", ".join(f"{k} {v}" for k, v in a["clipped"].items()))
+    cost_head = "".join(f" {_term(k)} |" for k in costs)
     lines += ["", "| steps | contact | phantom (free steps) | distance at end (cm) | tracker (mm) "
-              "| model error (mm) |", "|---|---:|---:|---:|---:|---:|"]
+              "| model error (mm) |" + cost_head, "|---|---:|---:|---:|---:|---:|" + "---:|" * len(costs)]
     for s in range(0, a["steps"], block):
         sl = slice(s, min(s + block, a["steps"]))
         fr = a["free"][sl]
@@ -229,8 +267,14 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
         me = a["model_error"][sl]
         me = "-" if np.isnan(me).all() else f"{1e3 * np.nanmean(me):.1f}"
         lines.append(f"| {int(a['t'][sl][0])}-{int(a['t'][sl][-1])} | {int(a['contact'][sl].sum())} | {ph} "
-                     f"| {100 * a['distance'][sl][-1]:.1f} | {tr} | {me} |")
+                     f"| {100 * a['distance'][sl][-1]:.1f} | {tr} | {me} |"
+                     + "".join(f" {np.nanmean(v[sl]):+.3g} |" for v in costs.values()))
     return "\n".join(lines)
+
+
+def _term(name: str) -> str:
+    w = COST_TERMS[name]
+    return name if w is None else f"{w} {name}"
 
 
 def plot(a: dict[str, Any], path: Path, title: str = "") -> Path:
@@ -286,7 +330,9 @@ def main(argv: list[str] | None = None) -> int:
     task = str(summary.get("task") or json.loads((args.run / "config.json").read_text())["config"]["task"])
     condition = config_variant(args.run, summary) or ""
     predict = None if args.no_model else robustness_table.load_nominal(task)
-    a = analyse(rows, task, predict, args.label_threshold)
+    config_path = args.run / "config.json"
+    weights = cost_weights(json.loads(config_path.read_text())) if config_path.is_file() else None
+    a = analyse(rows, task, predict, args.label_threshold, weights)
     header = (f"{task} / {summary.get('method', '?')} / seed {summary.get('seed', '?')}"
               f"{' / ' + condition if condition else ''} ({args.run})")
     print(report(a, args.block, header))

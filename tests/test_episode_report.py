@@ -128,3 +128,35 @@ def test_tampc_modes_say_when_the_stuck_test_is_disarmed(
     assert want in er.report(a)
     assert er.analyse(_rows([0] * 3, [1.0] * 3), "peg-t", None)["tampc"] is None  # not TAMPC
     assert "TAMPC modes" not in er.report(er.analyse(_rows([0] * 3, [1.0] * 3), "peg-t", None))
+
+
+def test_the_plans_cost_terms_are_weighted_by_the_config_and_the_farthest_point_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = _rows([0, 0, 0, 0], [1.0] * 4)
+    dist = [0.1, 0.4, 0.3, 0.2]
+    for r, d, je in zip(rows, dist, [-1.0, -2.0, -3.0, -4.0], strict=True):
+        r.update(distance=repr(d), cost_J_g="2.0", cost_J_o="100.0", cost_J_c="0.0", cost_J_e=repr(je))
+    config = {"config": {"task": "peg-u", "cost": {"alpha": 0.003, "beta": 0.6}}}
+    w = er.cost_weights(config)
+    assert w == {"J_g": 1.0, "J_o": 0.003, "J_c": 1.0, "J_e": 0.6}
+    a = er.analyse(rows, "peg-u", None, weights=w)
+    assert (a["farthest"], a["farthest_step"]) == (0.4, 2)
+    assert a["costs"]["J_e"] == pytest.approx([-0.6, -1.2, -1.8, -2.4])
+    assert a["costs"]["J_o"] == pytest.approx([0.3] * 4)
+    text = er.report(a, block=2)
+    assert "farthest from the goal: 40.0 cm at step 2" in text
+    assert "J_g +2, alpha J_o +0.3, J_c +0, beta J_e -1.5" in text
+    assert "| J_g | alpha J_o | J_c | beta J_e |" in text
+    assert text.rstrip().endswith("| +2 | +0.3 | +0 | -2.1 |")
+    # unweighted without a config; a method without these columns (TAMPC's goal/trap) gets none
+    assert er.analyse(rows, "peg-u", None)["costs"]["J_o"] == pytest.approx([100.0] * 4)
+    assert er.analyse(_rows([0] * 3, [1.0] * 3), "peg-u", None, weights=w)["costs"] == {}
+    # the CLI reads the weights from the folder's config.json
+    with (tmp_path / "steps.csv").open("w", newline="") as f:
+        wr = csv.DictWriter(f, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(rows)
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    assert er.main([str(tmp_path), "--no-model"]) == 0
+    assert "beta J_e -1.5" in capsys.readouterr().out
