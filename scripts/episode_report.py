@@ -253,7 +253,7 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
     costs = a["costs"]
     if costs:
         lines.append("plan cost per step (MPPI-weighted over samples, times the term's weight; mean): "
-                     + ", ".join(f"{_term(k)} {np.nanmean(v):+.3g}" for k, v in costs.items()))
+                     + ", ".join(f"{_term(k)} {_mean(v)}" for k, v in costs.items()))
     if a["clipped"]:
         lines.append("clipped steps: " + ", ".join(f"{k} {v}" for k, v in a["clipped"].items()))
     cost_head = "".join(f" {_term(k)} |" for k in costs)
@@ -268,8 +268,14 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
         me = "-" if np.isnan(me).all() else f"{1e3 * np.nanmean(me):.1f}"
         lines.append(f"| {int(a['t'][sl][0])}-{int(a['t'][sl][-1])} | {int(a['contact'][sl].sum())} | {ph} "
                      f"| {100 * a['distance'][sl][-1]:.1f} | {tr} | {me} |"
-                     + "".join(f" {np.nanmean(v[sl]):+.3g} |" for v in costs.values()))
+                     + "".join(f" {_mean(v[sl])} |" for v in costs.values()))
     return "\n".join(lines)
+
+
+def _mean(v: np.ndarray) -> str:
+    """A cost term's mean over steps, '-' where no step has it (or its weight is unknown)."""
+    v = v[~np.isnan(v)]
+    return f"{v.mean():+.3g}" if v.size else "-"
 
 
 def _term(name: str) -> str:

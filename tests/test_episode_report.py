@@ -152,6 +152,10 @@ def test_the_plans_cost_terms_are_weighted_by_the_config_and_the_farthest_point_
     # unweighted without a config; a method without these columns (TAMPC's goal/trap) gets none
     assert er.analyse(rows, "peg-u", None)["costs"]["J_o"] == pytest.approx([100.0] * 4)
     assert er.analyse(_rows([0] * 3, [1.0] * 3), "peg-u", None, weights=w)["costs"] == {}
+    # a term no step of a block holds (J_c before the GPIS has data) prints '-', not nan
+    for r in rows[:2]:
+        r["cost_J_c"] = ""
+    assert "| +2 | +0.3 | - | -0.9 |" in er.report(er.analyse(rows, "peg-u", None, weights=w), block=2)
     # the CLI reads the weights from the folder's config.json
     with (tmp_path / "steps.csv").open("w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
