@@ -28,7 +28,8 @@ left nominal mode, the recoveries, and the nominal speed ``v_nom`` its stuck tes
 (0 when it never moved in nominal mode: then the test never fires and it never recovers).
 
 It prints the outcome, the contact history, those three, and the robot's clipping counts, then
-a timeline in blocks of ``--block`` steps. ``--figure`` draws the same over time. It reads the
+a timeline in blocks of ``--block`` steps. ``--figure`` draws the distance, contact, phantom
+labels, tracker and model error over time (the cost terms are in the text only). It reads the
 folder only: nothing is rerun.
 """
 
@@ -194,6 +195,8 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         "phantom_steps": int(phantom.sum()),
         "first_phantom": int(t[np.flatnonzero(phantom)[0]]) if phantom.any() else None,
         "contact_obstacle_steps": int((obstacle & contact).sum()),
+        "contact_label_sum": float(np.nansum(min_label[contact])),
+        "contact_labelled_steps": int((contact & ~np.isnan(min_label)).sum()),
         "estimator_events": dict(events),
         "clipped": _clip_counts(rows),
         "tampc": tampc_modes(rows),
@@ -227,7 +230,9 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
         share = 100 * a["phantom_steps"] / a["free_steps"] if a["free_steps"] else 0.0
         lines.append(f"phantom obstacles: {a['phantom_steps']} of {a['free_steps']} free-space steps "
                      f"({share:.1f} %) had an obstacle label{first}; {a['contact_obstacle_steps']} of "
-                     f"the {a['contact_steps']} contact steps did")
+                     f"the {a['contact_steps']} contact steps did"
+                     + (f" (mean label there {a['contact_label_sum'] / a['contact_labelled_steps']:+.2f})"
+                        if a["contact_labelled_steps"] else ""))
     else:
         lines.append("phantom obstacles: - (this method records no labels)")
     if a["track_error"] is not None:

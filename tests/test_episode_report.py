@@ -53,6 +53,8 @@ def test_totals_name_the_contact_the_phantom_labels_the_tracker_and_the_model() 
     # free steps: 1, 2, 6, 7 (5 follows a contact step); obstacle-labelled among them: 2 and 6
     assert (a["free_steps"], a["phantom_steps"], a["first_phantom"]) == (4, 2, 2)
     assert a["contact_obstacle_steps"] == 2  # steps 3 (label 0) and 4
+    # the labels of the contact steps 3, 4, 8: 0, -1, 1 (their mean says how the walls read)
+    assert (a["contact_label_sum"], a["contact_labelled_steps"]) == (0.0, 3)
     assert a["track_mean_m"] == pytest.approx(0.04) and a["track_lost_steps"] == 8
     assert a["estimator_events"] == {"fallback": 1} and a["clipped"] == {"IK alone": 2}
     # free transitions 1->2, 5->6, 6->7: the gain's 0.2 x 3 cm each
@@ -62,6 +64,7 @@ def test_totals_name_the_contact_the_phantom_labels_the_tracker_and_the_model() 
     assert "SUCCESS after 8 steps, 42.0 cm from the goal" in text
     assert "phantom obstacles: 2 of 4 free-space steps (50.0 %) had an obstacle label, first at step 2" \
         in text
+    assert "2 of the 3 contact steps did (mean label there +0.00)" in text
     assert "| 1-4 | 2 | 1 (2) | 46.0 | 40.0 | 6.0 |" in text and "| 5-8 | 1 | 1 (2) |" in text
 
 
