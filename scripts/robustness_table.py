@@ -96,25 +96,48 @@ def _floats(rows: Sequence[dict[str, str]], prefix: str) -> np.ndarray:
     return np.array(vals, dtype=np.float64).reshape(len(rows), len(keys))  # (T, len(keys))
 
 
-def one_step_error_matrix(rows: Sequence[dict[str, str]], predict: Predict,
-                           n_components: int) -> tuple[np.ndarray, np.ndarray]:
-    """The nominal model's one-step position errors on a run's free-space transitions:
-    ``(rows (F,), errors (F, n_components) m)``, where transition i goes from row ``rows[i]``
-    to the next and its error per component is ``|| x_t+1 - f(x_t, u_t+1) ||`` over the first
-    ``n_components`` R^3 blocks of the state (``rows``: steps.csv as ``csv.DictReader`` rows)."""
-    empty = (np.zeros(0, dtype=int), np.zeros((0, n_components)))
+def free_transitions(rows: Sequence[dict[str, str]], predict: Predict, n_components: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A run's free-space transitions and the nominal model's prediction of each:
+    ``(rows (F,), x_t (F, n, 3), x_t+1 (F, n, 3), f(x_t, u_t+1) (F, n, 3))`` over the first
+    ``n_components`` R^3 blocks of the state, where transition i goes from row ``rows[i]`` to the
+    next, both out of contact (``rows``: steps.csv as ``csv.DictReader`` rows; the control is the
+    one the controller was told of: ``ua*`` in an ``observe_action="applied"`` run, else ``u*``)."""
+    n = n_components
+    empty = np.zeros((0, n, 3))
     if len(rows) < 2:
-        return empty
-    # the control the controller was told of: ua* in an observe_action="applied" run
+        return np.zeros(0, dtype=int), empty, empty, empty
     x, u = _floats(rows, "x"), _floats(rows, "ua" if "ua0" in rows[0] else "u")  # (T, nx), (T, nu)
     contact = np.array([float(r["in_contact"]) > 0 for r in rows])
     free = ~contact[:-1] & ~contact[1:]  # (T - 1,)
     if not free.any():
-        return empty
+        return np.zeros(0, dtype=int), empty, empty, empty
     pred = predict(x[:-1][free], u[1:][free])  # (F, nx)
-    k = 3 * n_components
-    d = (x[1:][free][:, :k] - pred[:, :k]).reshape(-1, n_components, 3)  # (F, n, 3)
-    return np.flatnonzero(free), np.linalg.norm(d, axis=-1)
+    k = 3 * n
+    return (np.flatnonzero(free), x[:-1][free][:, :k].reshape(-1, n, 3),
+            x[1:][free][:, :k].reshape(-1, n, 3), pred[:, :k].reshape(-1, n, 3))
+
+
+def one_step_error_matrix(rows: Sequence[dict[str, str]], predict: Predict,
+                           n_components: int) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal model's one-step position errors on a run's free-space transitions
+    (:func:`free_transitions`): ``(rows (F,), errors (F, n_components) m)``, the error per
+    component ``|| x_t+1 - f(x_t, u_t+1) ||``."""
+    idx, _, nxt, pred = free_transitions(rows, predict, n_components)
+    return idx, np.linalg.norm(nxt - pred, axis=-1)
+
+
+def motion_ratios(rows: Sequence[dict[str, str]], predict: Predict, n_components: int,
+                  min_pred_disp: float = 1e-6) -> np.ndarray:
+    """Eq. 2's ratio without gamma on a run's free-space transitions (:func:`free_transitions`):
+    the observed displacement over the predicted one, ``|x_t+1 - x_t| / |f(x_t, u) - x_t|``, per
+    component where the prediction moves more than ``min_pred_disp`` (m), as one array. 1 where
+    the world does what the model says; a label ``min(gamma r, 1)`` at or below 0.5 (a
+    predicted point at or below 0) needs ``r <= 0.5 / gamma``."""
+    _, x_t, nxt, pred = free_transitions(rows, predict, n_components)
+    d_pred = np.linalg.norm(pred - x_t, axis=-1)
+    moving = d_pred > min_pred_disp
+    return np.linalg.norm(nxt - x_t, axis=-1)[moving] / d_pred[moving]
 
 
 def one_step_errors(rows: Sequence[dict[str, str]], predict: Predict, n_components: int) -> np.ndarray:
