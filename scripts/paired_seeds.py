@@ -5,7 +5,8 @@
     python scripts/paired_seeds.py results/rope_v2_gpis results/rope_v2_ablation --task rope \
         --method gpis --method-b gpis-no-uncertainty          # two methods on the same seeds
 
-Reads the finished trials of both sources (results folders or trials.csv files) of one variant
+Reads the finished trials of both sources (results folders or trials.csv files; several per side,
+comma-separated: ``results/robust_peg_fric2,results/robust_peg_fric2_b``) of one variant
 each (``--variant-a`` / ``--variant-b``, the bracketed labels of Table I; default: the defaults),
 keeps the seeds both have, and prints per seed the outcome and steps of each, then the success
 counts and, over the seeds where both succeeded, the mean step difference (B - A) with a 95 % t-interval.
@@ -62,8 +63,9 @@ def paired(a: dict[int, dict[str, Any]], b: dict[int, dict[str, Any]]) -> dict[s
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("a", help="results folder or trials.csv (variant A)")
-    p.add_argument("b", help="results folder or trials.csv (variant B)")
+    p.add_argument("a", help="results folder or trials.csv (variant A); several, comma-separated, "
+                   "for a condition that ran as several sweeps (seeds 0-4 and 5-9)")
+    p.add_argument("b", help="the same for variant B")
     p.add_argument("--task", required=True)
     p.add_argument("--method", required=True)
     p.add_argument("--variant-a", default="",
@@ -76,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     method_b = args.method if args.method_b is None else args.method_b
 
     def pick(src: str, method: str, variant: str) -> dict[int, dict]:
-        return pick_variant(gather([src]), args.task, method, variant, src)
+        return pick_variant(gather([s for s in src.split(",") if s]), args.task, method, variant, src)
 
     a, b = pick(args.a, args.method, args.variant_a), pick(args.b, method_b, args.variant_b)
     stats = paired(a, b)

@@ -59,3 +59,14 @@ def test_no_seed_where_both_succeed_is_said(tmp_path: Path, capsys: pytest.Captu
     out = capsys.readouterr().out
     assert "no seed where both succeed" in out and "nan" not in out
     assert "only A 3, only B 0: McNemar exact p = 0.25" in out
+
+
+def test_a_side_of_several_sweeps_pools_their_seeds(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    # a condition run as two sweeps (seeds 0-1 and 2-3) against one sweep of all four
+    a1 = _csv(tmp_path / "a1.csv", [(s, True, 100 + s, "[]") for s in range(2)])
+    a2 = _csv(tmp_path / "a2.csv", [(s, True, 100 + s, "[]") for s in range(2, 4)])
+    b = _csv(tmp_path / "b.csv", [(s, s < 1, 150 + s, "[]") for s in range(4)])
+    assert paired.main([f"{a1},{a2}", str(b), "--task", "peg-t", "--method", "gpis"]) == 0
+    out = capsys.readouterr().out
+    assert "4 common seeds" in out and "| 3 | success in 103 | failure in 153 |" in out
+    assert "only A 3, only B 0: McNemar exact p = 0.25" in out
