@@ -42,10 +42,10 @@ QUANTILES = (5, 25, 50, 75, 95)
 
 
 def ratios_by_condition(sources: Sequence[str | Path], methods: Sequence[str] | None = None,
-                        models: dict[str, robustness_table.Predict] | None = None
-                        ) -> dict[tuple[str, str, str], list[np.ndarray]]:
+                        models: dict[str, robustness_table.Predict] | None = None,
+                        seeds: range | None = None) -> dict[tuple[str, str, str], list[np.ndarray]]:
     """``(task, condition, method) -> [ratios (R,) of each trial]`` from sweep folders (each
-    trial's ``steps.csv``); ``methods`` keeps those methods only.
+    trial's ``steps.csv``); ``methods`` keeps those methods only, ``seeds`` those seeds.
 
     Raises:
         ValueError: a source is not a folder.
@@ -58,6 +58,8 @@ def ratios_by_condition(sources: Sequence[str | Path], methods: Sequence[str] | 
         for row in gather([src]):
             method, task = str(row["method"]), str(row["task"])
             if methods is not None and method not in methods:
+                continue
+            if seeds is not None and int(row["seed"]) not in seeds:
                 continue
             steps = src / str(row.get("dir", "")) / "steps.csv"
             if not row.get("dir") or not steps.is_file():
@@ -106,11 +108,14 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("sources", nargs="+", type=Path, help="sweep folders (online-gpis sweep --out)")
     p.add_argument("--methods", help="comma-separated methods to keep (default: all)")
+    p.add_argument("--seeds", type=robustness_table._seed_range, default=None, metavar="A-B",
+                   help="only these seeds (e.g. 0-9: the nominal rope condition as the first 10 "
+                   "of the 30-trial scene-v2 rows)")
     p.add_argument("--out", type=Path, help="also write the table to this markdown file")
     args = p.parse_args(argv)
     methods = None if args.methods is None else [m.strip() for m in args.methods.split(",") if m.strip()]
     try:
-        groups = ratios_by_condition(args.sources, methods)
+        groups = ratios_by_condition(args.sources, methods, seeds=args.seeds)
     except ValueError as e:
         raise SystemExit(f"free_motion: {e}") from None
     if not groups:

@@ -55,5 +55,8 @@ def test_folders_group_by_condition_and_method(tmp_path: Path) -> None:
     assert text.index("| nominal |") < text.index("env.command_gain=0.4")
     assert fm.ratios_by_condition([tmp_path / "nominal"], methods=["tampc"],
                                   models={"peg-t": helpers._nominal}) == {}
+    one = fm.ratios_by_condition([tmp_path / "nominal"], models={"peg-t": helpers._nominal},
+                                 seeds=range(1, 2))
+    assert len(one[("peg-t", "nominal", "gpis")]) == 1
     with pytest.raises(ValueError, match="not a results folder"):
         fm.ratios_by_condition([tmp_path / "nominal" / "missing.csv"])
