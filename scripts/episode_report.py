@@ -2,6 +2,7 @@
 
     python scripts/episode_report.py results/robust_rope_mass2/rope/gpis/seed-003
     python scripts/episode_report.py <run folder> --block 25 --figure report.png --no-model
+    python scripts/episode_report.py results/robust_peg_fric2*/peg-i/gpis/seed-* --no-model   # pooled
 
 For issue 24's "what fails and why": a failed episode under a perturbation has three candidate
 causes, and each leaves its own trace in the run folder's ``steps.csv``:
@@ -27,9 +28,15 @@ A TAMPC episode (a ``mode`` column) also gets its modes: the steps in each, the 
 left nominal mode, the recoveries, and the nominal speed ``v_nom`` its stuck test compares with
 (0 when it never moved in nominal mode: then the test never fires and it never recovers).
 
+Contact steps in which no component moved more than 0.1 mm are counted as *pinned* (held by
+friction, or pushing into a wall the plan cannot leave). On a peg task it also counts the
+free-space steps whose drive force (the state's ``x3``, ``x4``) sits at the drive's limit
+(``PegConfig.max_force_n``): there the drag takes all the force the drive has.
+
 It prints the outcome, the contact history, those three, and the robot's clipping counts, then
-a timeline in blocks of ``--block`` steps. ``--figure`` draws the distance, contact, phantom
-labels, tracker and model error over time (the cost terms are in the text only). It reads the
+a timeline in blocks of ``--block`` steps. Given several run folders, it prints one line per
+episode instead, and the totals pooled over them. ``--figure`` draws the distance, contact,
+phantom labels, tracker and model error over time (the cost terms are in the text only). It reads the
 folder only: nothing is rerun.
 """
 
@@ -55,6 +62,13 @@ _SPEC.loader.exec_module(robustness_table)
 
 #: a tracked link farther than this from the simulator's counts as lost (m)
 LOST_M = 0.03
+
+#: a contact step in which no component moved farther than this is *pinned* (m)
+PINNED_M = 1e-4
+
+#: the peg state's planar drive force (``x3``, ``x4``, N): at ``PegConfig.max_force_n`` the
+#: force-limited drive has no force left, and the hand lags its set point
+PEG_FORCE_COLUMNS = ("x3", "x4")
 
 #: the logged cost terms (steps.csv ``cost_<name>``) and the config.json weight of each
 COST_TERMS = {"J_g": None, "J_o": "alpha", "J_c": None, "J_e": "beta"}
@@ -131,6 +145,18 @@ def tampc_modes(rows: Sequence[dict[str, str]]) -> dict[str, Any] | None:
     }
 
 
+def _drive_force_limit(rows: Sequence[dict[str, str]], task: str, free: np.ndarray) -> dict[str, int]:
+    """On a peg task: the free-space drive-force values (both axes of :data:`PEG_FORCE_COLUMNS`
+    over the ``free`` steps, ``force_values``) and how many sit at the drive's limit
+    (``force_at_limit``: within 1 mN of ``PegConfig.max_force_n``); ``{}`` elsewhere."""
+    if not task.startswith("peg") or not rows or any(k not in rows[0] for k in PEG_FORCE_COLUMNS):
+        return {}
+    from online_gpis.tasks.peg.config import PegConfig
+
+    f = np.abs(np.stack([_col(rows, k) for k in PEG_FORCE_COLUMNS], axis=1))[free]  # (F, 2)
+    return {"force_values": int(f.size), "force_at_limit": int((f >= PegConfig().max_force_n - 1e-3).sum())}
+
+
 def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.ndarray | None:
     """Mean tracked-component error per step (T,) m; ``None`` without a state estimate (no
     ``xe*`` columns) or when the estimate is the simulator's state (``estimator=true`` runs
@@ -176,6 +202,13 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
     events.pop("ok", None)
     contact_runs = _stretches(contact)
     phantom = obstacle & free
+    pinned = np.zeros(T, dtype=bool)
+    if T > 1:
+        pos = robustness_table._floats(rows, "x")[:, : 3 * n].reshape(T, n, 3)
+        moved = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(axis=1)  # (T - 1,)
+        pinned[1:] = contact[1:] & (moved < PINNED_M)
+    pinned_runs = _stretches(pinned)
+    force = _drive_force_limit(rows, task, free)
     distance = _col(rows, "distance")
     far = int(np.nanargmax(distance)) if T and not np.isnan(distance).all() else None
     out: dict[str, Any] = {
@@ -187,6 +220,10 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         "farthest_step": None if far is None else int(t[far]),
         "costs": cost_terms(rows, weights),
         "contact_steps": int(contact.sum()),
+        "pinned": pinned,
+        "pinned_steps": int(pinned.sum()),
+        "longest_pinned": max((n_ for _, n_ in pinned_runs), default=0),
+        **force,
         "first_contact": int(t[contact_runs[0][0]]) if contact_runs else None,
         "longest_contact": max((n_ for _, n_ in contact_runs), default=0),
         "contact_stretches": len(contact_runs),
@@ -225,6 +262,12 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
                      f"first at step {a['first_contact']}, longest {a['longest_contact']} steps")
     else:
         lines.append("contact: none")
+    if a["contact_steps"]:
+        lines.append(f"pinned: {a['pinned_steps']} of the {a['contact_steps']} contact steps moved less than "
+                     f"{_mm(PINNED_M)}, longest stretch {a['longest_pinned']} steps")
+    if a.get("force_values"):
+        lines.append(f"drive force at its limit: {a['force_at_limit']} of {a['force_values']} free-space "
+                     f"values ({100 * a['force_at_limit'] / a['force_values']:.1f} %; x3, x4)")
     if a["has_labels"]:
         first = "" if a["first_phantom"] is None else f", first at step {a['first_phantom']}"
         share = 100 * a["phantom_steps"] / a["free_steps"] if a["free_steps"] else 0.0
@@ -319,36 +362,103 @@ def plot(a: dict[str, Any], path: Path, title: str = "") -> Path:
     return path
 
 
+#: the totals :func:`pooled` sums over episodes
+POOLED_KEYS = ("steps", "contact_steps", "pinned_steps", "free_steps", "phantom_steps",
+               "contact_obstacle_steps", "contact_label_sum", "contact_labelled_steps",
+               "force_values", "force_at_limit")
+
+
+def pooled(analyses: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`analyse`'s totals summed over episodes (``episodes``, ``successes`` and each of
+    :data:`POOLED_KEYS`; a key no episode has is left out)."""
+    out: dict[str, Any] = {"episodes": len(analyses), "successes": sum(bool(a["success"]) for a in analyses)}
+    for k in POOLED_KEYS:
+        have = [a[k] for a in analyses if k in a]
+        if have:
+            out[k] = sum(have)
+    return out
+
+
+def _share(k: int | float, n: int | float) -> str:
+    return f"{k:.0f} of {n:.0f} ({100 * k / n:.1f} %)" if n else "-"
+
+
+def summary_table(analyses: Sequence[dict[str, Any]], labels: Sequence[str]) -> str:
+    """One line per episode, then the pooled totals (:func:`pooled`)."""
+    lines = ["| run | outcome | steps | contact | pinned | phantom (free steps) | mean contact label "
+             "| farthest (cm) |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for a, lab in zip(analyses, labels, strict=True):
+        ph = f"{a['phantom_steps']} ({a['free_steps']})" if a["has_labels"] else "-"
+        ml = (f"{a['contact_label_sum'] / a['contact_labelled_steps']:+.2f}"
+              if a["contact_labelled_steps"] else "-")
+        far = "-" if a["farthest"] is None else f"{100 * a['farthest']:.1f}"
+        lines.append(f"| {lab} | {'success' if a['success'] else 'failure'} | {a['steps']} | "
+                     f"{a['contact_steps']} | {a['pinned_steps']} | {ph} | {ml} | {far} |")
+    t = pooled(analyses)
+    parts = [f"{t['successes']}/{t['episodes']} succeeded", f"{t['steps']} steps",
+             f"pinned: {_share(t['pinned_steps'], t['contact_steps'])} of the contact steps"]
+    if any(a["has_labels"] for a in analyses):
+        parts.append(f"phantom: {_share(t['phantom_steps'], t['free_steps'])} of the free-space steps")
+        mean = (f", mean label there {t['contact_label_sum'] / t['contact_labelled_steps']:+.2f}"
+                if t.get("contact_labelled_steps") else "")
+        parts.append(f"obstacle labels on {_share(t['contact_obstacle_steps'], t['contact_steps'])} "
+                     "of the contact steps" + mean)
+    if t.get("force_values"):
+        parts.append(f"drive force at its limit: {_share(t['force_at_limit'], t['force_values'])} of the "
+                     "free-space values")
+    return "\n".join(lines) + "\n\npooled: " + "; ".join(parts)
+
+
+def _read_run(run: Path) -> tuple[list[dict[str, str]], dict[str, Any], str, dict[str, float] | None]:
+    """(steps.csv rows, summary.json, task, cost weights) of a run folder (SystemExit naming the
+    problem when it is not one)."""
+    steps = run / "steps.csv"
+    if not steps.is_file():
+        raise SystemExit(f"episode_report: {steps} not found (a run folder has steps.csv)")
+    rows = list(csv.DictReader(steps.open()))
+    if not rows:
+        raise SystemExit(f"episode_report: {steps} has no steps")
+    summary_path = run / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    config_path = run / "config.json"
+    config = json.loads(config_path.read_text()) if config_path.is_file() else None
+    task = summary.get("task") or (config or {}).get("config", {}).get("task")
+    if not task:
+        raise SystemExit(f"episode_report: {run} names no task (summary.json or config.json)")
+    return rows, summary, str(task), None if config is None else cost_weights(config)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("run", type=Path, help="a run folder (steps.csv, summary.json, config.json)")
+    p.add_argument("run", type=Path, nargs="+",
+                   help="a run folder (steps.csv, summary.json, config.json); several: one line each "
+                   "and the pooled totals")
     p.add_argument("--block", type=int, default=50, help="steps per timeline row")
     p.add_argument("--label-threshold", type=float, default=0.0,
                    help="an update is an obstacle label when its min_label is at or below this")
     p.add_argument("--no-model", action="store_true", help="skip the nominal model's error")
-    p.add_argument("--figure", type=Path, help="also draw the timeline to this PNG")
+    p.add_argument("--figure", type=Path, help="also draw the timeline to this PNG (one run folder)")
     args = p.parse_args(argv)
-    steps = args.run / "steps.csv"
-    if not steps.is_file():
-        raise SystemExit(f"episode_report: {steps} not found (a run folder has steps.csv)")
     if args.block < 1:
         raise SystemExit(f"episode_report: --block must be >= 1, got {args.block}")
-    rows = list(csv.DictReader(steps.open()))
-    if not rows:
-        raise SystemExit(f"episode_report: {steps} has no steps")
-    summary_path = args.run / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    task = str(summary.get("task") or json.loads((args.run / "config.json").read_text())["config"]["task"])
-    condition = config_variant(args.run, summary) or ""
-    predict = None if args.no_model else robustness_table.load_nominal(task)
-    config_path = args.run / "config.json"
-    weights = cost_weights(json.loads(config_path.read_text())) if config_path.is_file() else None
-    a = analyse(rows, task, predict, args.label_threshold, weights)
-    header = (f"{task} / {summary.get('method', '?')} / seed {summary.get('seed', '?')}"
-              f"{' / ' + condition if condition else ''} ({args.run})")
-    print(report(a, args.block, header))
+    if len(args.run) > 1 and args.figure is not None:
+        raise SystemExit("episode_report: --figure draws one episode; give one run folder")
+    models: dict[str, robustness_table.Predict] = {}
+    analyses, headers = [], []
+    for run in args.run:
+        rows, summary, task, weights = _read_run(run)
+        if not args.no_model and task not in models:
+            models[task] = robustness_table.load_nominal(task)
+        analyses.append(analyse(rows, task, models.get(task), args.label_threshold, weights))
+        condition = config_variant(run, summary) or ""
+        headers.append(f"{task} / {summary.get('method', '?')} / seed {summary.get('seed', '?')}"
+                       f"{' / ' + condition if condition else ''} ({run})")
+    if len(args.run) > 1:
+        print(summary_table(analyses, [str(r) for r in args.run]))
+        return 0
+    print(report(analyses[0], args.block, headers[0]))
     if args.figure is not None:
-        print(f"figure: {plot(a, args.figure, header)}")
+        print(f"figure: {plot(analyses[0], args.figure, headers[0])}")
     return 0
 
 

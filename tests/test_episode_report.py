@@ -167,3 +167,49 @@ def test_the_plans_cost_terms_are_weighted_by_the_config_and_the_farthest_point_
     (tmp_path / "config.json").write_text(json.dumps(config))
     assert er.main([str(tmp_path), "--no-model"]) == 0
     assert "beta J_e -1.5" in capsys.readouterr().out
+
+
+def test_pinned_contact_steps_and_the_drive_at_its_force_limit() -> None:
+    rows = _rows([0, 1, 1, 1, 0, 0], [1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
+    # steps 3 and 4: in contact, and the hand does not move (held against a wall)
+    for t in (2, 3):
+        rows[t].update({k: rows[1][k] for k in ("x0", "x1", "x2")})
+    for r, f in zip(rows, [3.0, 10.0, 10.0, 10.0, 10.0, 9.5], strict=True):
+        r.update(x3=repr(f), x4=repr(-f / 2))
+    a = er.analyse(rows, "peg-t", None)
+    assert (a["pinned_steps"], a["longest_pinned"]) == (2, 2)
+    assert np.flatnonzero(a["pinned"]).tolist() == [2, 3]
+    # free steps 1 and 6 (5 follows contact): x3 3 and 9.5, x4 1.5 and 4.75: none at 10 N
+    assert (a["force_values"], a["force_at_limit"]) == (4, 0)
+    rows[5].update(x3="-10.0")
+    assert er.analyse(rows, "peg-t", None)["force_at_limit"] == 1  # |x3| = the limit
+    text = er.report(a)
+    assert "pinned: 2 of the 3 contact steps moved less than 0.1 mm, longest stretch 2 steps" in text
+    assert "drive force at its limit: 0 of 4 free-space values (0.0 %; x3, x4)" in text
+    assert er._drive_force_limit(rows, "rope", np.ones(6, dtype=bool)) == {}  # the peg's state only
+
+
+def test_several_runs_give_a_line_each_and_the_pooled_totals(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    runs = []
+    for i, contact in enumerate(([0, 1, 1, 0], [0, 0, 0, 0])):
+        run = tmp_path / f"seed-{i}"
+        run.mkdir()
+        rows = _rows(contact, [1.0, -1.0, 0.5, -0.5])
+        with (run / "steps.csv").open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        (run / "summary.json").write_text(json.dumps({"task": "peg-t", "method": "gpis", "seed": i}))
+        runs.append(str(run))
+    assert er.main([*runs, "--no-model"]) == 0
+    out = capsys.readouterr().out
+    assert f"| {runs[0]} | success | 4 | 2 | 0 | 0 (1) | -0.25 | 49.0 |" in out
+    assert f"| {runs[1]} | success | 4 | 0 | 0 | 2 (4) | - | 49.0 |" in out
+    # free steps: seed 0's step 1, seed 1's four; obstacle labels on seed 1's steps 2 and 4
+    assert ("pooled: 2/2 succeeded; 8 steps; pinned: 0 of 2 (0.0 %) of the contact steps; "
+            "phantom: 2 of 5 (40.0 %) of the free-space steps") in out
+    with pytest.raises(SystemExit, match="give one run folder"):
+        er.main([*runs, "--no-model", "--figure", str(tmp_path / "f.png")])
+    assert er.pooled([]) == {"episodes": 0, "successes": 0}
