@@ -148,13 +148,15 @@ def tampc_modes(rows: Sequence[dict[str, str]]) -> dict[str, Any] | None:
 def _drive_force_limit(rows: Sequence[dict[str, str]], task: str, free: np.ndarray) -> dict[str, int]:
     """On a peg task: the free-space drive-force values (both axes of :data:`PEG_FORCE_COLUMNS`
     over the ``free`` steps, ``force_values``) and how many sit at the drive's limit
-    (``force_at_limit``: within 1 mN of ``PegConfig.max_force_n``); ``{}`` elsewhere."""
+    (``force_at_limit``: within 1 mN of ``PegConfig.max_force_n``), and their sum (``force_sum``,
+N); ``{}`` elsewhere."""
     if not task.startswith("peg") or not rows or any(k not in rows[0] for k in PEG_FORCE_COLUMNS):
         return {}
     from online_gpis.tasks.peg.config import PegConfig
 
     f = np.abs(np.stack([_col(rows, k) for k in PEG_FORCE_COLUMNS], axis=1))[free]  # (F, 2)
-    return {"force_values": int(f.size), "force_at_limit": int((f >= PegConfig().max_force_n - 1e-3).sum())}
+    return {"force_values": int(f.size), "force_at_limit": int((f >= PegConfig().max_force_n - 1e-3).sum()),
+            "force_sum": float(f.sum())}
 
 
 def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.ndarray | None:
@@ -267,7 +269,8 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
                      f"{_mm(PINNED_M)}, longest stretch {a['longest_pinned']} steps")
     if a.get("force_values"):
         lines.append(f"drive force at its limit: {a['force_at_limit']} of {a['force_values']} free-space "
-                     f"values ({100 * a['force_at_limit'] / a['force_values']:.1f} %; x3, x4)")
+                     f"values ({100 * a['force_at_limit'] / a['force_values']:.1f} %; x3, x4; mean "
+                     f"{a['force_sum'] / a['force_values']:.2f} N)")
     if a["has_labels"]:
         first = "" if a["first_phantom"] is None else f", first at step {a['first_phantom']}"
         share = 100 * a["phantom_steps"] / a["free_steps"] if a["free_steps"] else 0.0
@@ -365,7 +368,7 @@ def plot(a: dict[str, Any], path: Path, title: str = "") -> Path:
 #: the totals :func:`pooled` sums over episodes
 POOLED_KEYS = ("steps", "contact_steps", "pinned_steps", "free_steps", "phantom_steps",
                "contact_obstacle_steps", "contact_label_sum", "contact_labelled_steps",
-               "force_values", "force_at_limit")
+               "force_values", "force_at_limit", "force_sum")
 
 
 def pooled(analyses: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -405,7 +408,7 @@ def summary_table(analyses: Sequence[dict[str, Any]], labels: Sequence[str]) -> 
                      "of the contact steps" + mean)
     if t.get("force_values"):
         parts.append(f"drive force at its limit: {_share(t['force_at_limit'], t['force_values'])} of the "
-                     "free-space values")
+                     f"free-space values (mean {t['force_sum'] / t['force_values']:.2f} N)")
     return "\n".join(lines) + "\n\npooled: " + "; ".join(parts)
 
 

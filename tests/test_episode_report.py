@@ -185,7 +185,8 @@ def test_pinned_contact_steps_and_the_drive_at_its_force_limit() -> None:
     assert er.analyse(rows, "peg-t", None)["force_at_limit"] == 1  # |x3| = the limit
     text = er.report(a)
     assert "pinned: 2 of the 3 contact steps moved less than 0.1 mm, longest stretch 2 steps" in text
-    assert "drive force at its limit: 0 of 4 free-space values (0.0 %; x3, x4)" in text
+    assert a["force_sum"] == pytest.approx(3.0 + 1.5 + 9.5 + 4.75)
+    assert "drive force at its limit: 0 of 4 free-space values (0.0 %; x3, x4; mean 4.69 N)" in text
     assert er._drive_force_limit(rows, "rope", np.ones(6, dtype=bool)) == {}  # the peg's state only
 
 
