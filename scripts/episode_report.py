@@ -28,10 +28,14 @@ A TAMPC episode (a ``mode`` column) also gets its modes: the steps in each, the 
 left nominal mode, the recoveries, and the nominal speed ``v_nom`` its stuck test compares with
 (0 when it never moved in nominal mode: then the test never fires and it never recovers).
 
-Contact steps in which no component moved more than 0.1 mm are counted as *pinned* (held by
-friction, or pushing into a wall the plan cannot leave). On a peg task it also counts the
-free-space steps whose drive force (the state's ``x3``, ``x4``) sits at the drive's limit
-(``PegConfig.max_force_n``): there the drag takes all the force the drive has.
+Contact steps in which no component moved more than 0.1 mm from the step before are counted as
+*pinned* (held by friction, or pushing into a wall the plan cannot leave), with those on which
+the plan's collision term J_c (MPPI-weighted over the samples) is at least the config's ``c``
+(to float32 rounding): the samples the plan weights all collide somewhere. On a peg task it
+also reads the hand's planar force on the peg (the state's ``x3``, ``x4``), which the
+force-limited drive caps near ``PegConfig.max_force_n`` per axis: on free-space steps, how often
+an axis is at or above the cap (the drag then takes all the force the drive has), and on
+pinned steps, the same.
 
 It prints the outcome, the contact history, those three, and the robot's clipping counts, then
 a timeline in blocks of ``--block`` steps. Given several run folders, it prints one line per
@@ -66,8 +70,9 @@ LOST_M = 0.03
 #: a contact step in which no component moved farther than this is *pinned* (m)
 PINNED_M = 1e-4
 
-#: the peg state's planar drive force (``x3``, ``x4``, N): at ``PegConfig.max_force_n`` the
-#: force-limited drive has no force left, and the hand lags its set point
+#: the peg state's planar force of the hand on the peg (``x3``, ``x4``, N): at
+#: ``PegConfig.max_force_n`` (the drive's cap per axis; the measured force can exceed it by a
+#: little) the drive has no force left, and the hand lags its set point
 PEG_FORCE_COLUMNS = ("x3", "x4")
 
 #: the logged cost terms (steps.csv ``cost_<name>``) and the config.json weight of each
@@ -145,18 +150,21 @@ def tampc_modes(rows: Sequence[dict[str, str]]) -> dict[str, Any] | None:
     }
 
 
-def _drive_force_limit(rows: Sequence[dict[str, str]], task: str, free: np.ndarray) -> dict[str, int]:
-    """On a peg task: the free-space drive-force values (both axes of :data:`PEG_FORCE_COLUMNS`
-    over the ``free`` steps, ``force_values``) and how many sit at the drive's limit
-    (``force_at_limit``: within 1 mN of ``PegConfig.max_force_n``), and their sum (``force_sum``,
-N); ``{}`` elsewhere."""
+def _drive_force_limit(rows: Sequence[dict[str, str]], task: str, free: np.ndarray,
+                       pinned: np.ndarray) -> dict[str, int | float]:
+    """On a peg task, from the force of :data:`PEG_FORCE_COLUMNS` (|value| per axis, at the cap
+    when at or above ``PegConfig.max_force_n`` - 1 mN): the free-space values (both axes over the
+    ``free`` steps, ``force_values``), how many are at the cap (``force_at_limit``) and their sum
+    (``force_sum``, N), and the ``pinned`` steps with an axis at the cap
+    (``pinned_force_at_limit``); ``{}`` elsewhere."""
     if not task.startswith("peg") or not rows or any(k not in rows[0] for k in PEG_FORCE_COLUMNS):
         return {}
     from online_gpis.tasks.peg.config import PegConfig
 
-    f = np.abs(np.stack([_col(rows, k) for k in PEG_FORCE_COLUMNS], axis=1))[free]  # (F, 2)
-    return {"force_values": int(f.size), "force_at_limit": int((f >= PegConfig().max_force_n - 1e-3).sum()),
-            "force_sum": float(f.sum())}
+    f = np.abs(np.stack([_col(rows, k) for k in PEG_FORCE_COLUMNS], axis=1))  # (T, 2)
+    at = f >= PegConfig().max_force_n - 1e-3
+    return {"force_values": int(f[free].size), "force_at_limit": int(at[free].sum()),
+            "force_sum": float(f[free].sum()), "pinned_force_at_limit": int(at[pinned].any(axis=1).sum())}
 
 
 def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.ndarray | None:
@@ -175,7 +183,7 @@ def tracking_errors(rows: Sequence[dict[str, str]], n_components: int) -> np.nda
 
 def analyse(rows: Sequence[dict[str, str]], task: str,
             predict: robustness_table.Predict | None = None, threshold: float = 0.0,
-            weights: dict[str, float] | None = None) -> dict[str, Any]:
+            weights: dict[str, float] | None = None, collision_c: float | None = None) -> dict[str, Any]:
     """The per-step series and the episode's totals (see the module doc).
 
     Returns a dict with the series ``t``, ``distance``, ``contact``, ``free``, ``obstacle_label``
@@ -210,7 +218,10 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         moved = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(axis=1)  # (T - 1,)
         pinned[1:] = contact[1:] & (moved < PINNED_M)
     pinned_runs = _stretches(pinned)
-    force = _drive_force_limit(rows, task, free)
+    force = _drive_force_limit(rows, task, free, pinned)
+    j_c = _col(rows, "cost_J_c") if rows and "cost_J_c" in rows[0] else None
+    pinned_colliding = (None if j_c is None or collision_c is None or collision_c <= 0
+                        else int((pinned & (j_c >= (1 - 1e-6) * collision_c)).sum()))  # float32 means
     distance = _col(rows, "distance")
     far = int(np.nanargmax(distance)) if T and not np.isnan(distance).all() else None
     out: dict[str, Any] = {
@@ -225,6 +236,7 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         "pinned": pinned,
         "pinned_steps": int(pinned.sum()),
         "longest_pinned": max((n_ for _, n_ in pinned_runs), default=0),
+        "pinned_colliding": pinned_colliding,
         **force,
         "first_contact": int(t[contact_runs[0][0]]) if contact_runs else None,
         "longest_contact": max((n_ for _, n_ in contact_runs), default=0),
@@ -266,9 +278,13 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
         lines.append("contact: none")
     if a["contact_steps"]:
         lines.append(f"pinned: {a['pinned_steps']} of the {a['contact_steps']} contact steps moved less than "
-                     f"{_mm(PINNED_M)}, longest stretch {a['longest_pinned']} steps")
+                     f"{_mm(PINNED_M)}, longest stretch {a['longest_pinned']} steps"
+                     + ("" if a.get("pinned_colliding") is None else
+                        f"; J_c >= c on {a['pinned_colliding']} of them")
+                     + ("" if "pinned_force_at_limit" not in a else
+                        f"; the force at the drive's cap on {a['pinned_force_at_limit']}"))
     if a.get("force_values"):
-        lines.append(f"drive force at its limit: {a['force_at_limit']} of {a['force_values']} free-space "
+        lines.append(f"drive force at its cap: {a['force_at_limit']} of {a['force_values']} free-space "
                      f"values ({100 * a['force_at_limit'] / a['force_values']:.1f} %; x3, x4; mean "
                      f"{a['force_sum'] / a['force_values']:.2f} N)")
     if a["has_labels"]:
@@ -365,20 +381,34 @@ def plot(a: dict[str, Any], path: Path, title: str = "") -> Path:
     return path
 
 
-#: the totals :func:`pooled` sums over episodes
-POOLED_KEYS = ("steps", "contact_steps", "pinned_steps", "free_steps", "phantom_steps",
-               "contact_obstacle_steps", "contact_label_sum", "contact_labelled_steps",
-               "force_values", "force_at_limit", "force_sum")
+#: the totals :func:`pooled` sums over episodes; those of :data:`LABEL_KEYS` over the episodes
+#: whose method records labels only (a TAMPC folder's free steps have no label to count)
+POOLED_KEYS = ("steps", "contact_steps", "pinned_steps", "pinned_colliding", "force_values",
+               "force_at_limit", "force_sum", "pinned_force_at_limit")
+LABEL_KEYS = ("free_steps", "phantom_steps", "contact_steps", "contact_obstacle_steps",
+              "contact_label_sum", "contact_labelled_steps")
 
 
 def pooled(analyses: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """:func:`analyse`'s totals summed over episodes (``episodes``, ``successes`` and each of
-    :data:`POOLED_KEYS`; a key no episode has is left out)."""
+    """:func:`analyse`'s totals summed over episodes: ``episodes``, ``successes``, each of
+    :data:`POOLED_KEYS` (with ``pinned_with_j_c`` / ``pinned_with_force``, the pinned steps of
+    the episodes that have ``pinned_colliding`` / ``pinned_force_at_limit``), and each of
+    :data:`LABEL_KEYS` as ``labelled_<key>`` over the episodes with labels; a key no episode has
+    (or none with labels) is left out."""
     out: dict[str, Any] = {"episodes": len(analyses), "successes": sum(bool(a["success"]) for a in analyses)}
     for k in POOLED_KEYS:
-        have = [a[k] for a in analyses if k in a]
+        have = [a[k] for a in analyses if a.get(k) is not None]
         if have:
             out[k] = sum(have)
+    # the pinned steps of the runs that know each of the pinned counts (their denominators)
+    for k, name in (("pinned_colliding", "pinned_with_j_c"), ("pinned_force_at_limit", "pinned_with_force")):
+        if k in out:
+            out[name] = sum(a["pinned_steps"] for a in analyses if a.get(k) is not None)
+    labelled = [a for a in analyses if a["has_labels"]]
+    if labelled:
+        out["labelled_episodes"] = len(labelled)
+        for k in LABEL_KEYS:
+            out[f"labelled_{k}"] = sum(a[k] for a in labelled)
     return out
 
 
@@ -398,22 +428,30 @@ def summary_table(analyses: Sequence[dict[str, Any]], labels: Sequence[str]) -> 
         lines.append(f"| {lab} | {'success' if a['success'] else 'failure'} | {a['steps']} | "
                      f"{a['contact_steps']} | {a['pinned_steps']} | {ph} | {ml} | {far} |")
     t = pooled(analyses)
-    parts = [f"{t['successes']}/{t['episodes']} succeeded", f"{t['steps']} steps",
-             f"pinned: {_share(t['pinned_steps'], t['contact_steps'])} of the contact steps"]
-    if any(a["has_labels"] for a in analyses):
-        parts.append(f"phantom: {_share(t['phantom_steps'], t['free_steps'])} of the free-space steps")
-        mean = (f", mean label there {t['contact_label_sum'] / t['contact_labelled_steps']:+.2f}"
-                if t.get("contact_labelled_steps") else "")
-        parts.append(f"obstacle labels on {_share(t['contact_obstacle_steps'], t['contact_steps'])} "
-                     "of the contact steps" + mean)
+    pin = f"pinned: {_share(t['pinned_steps'], t['contact_steps'])} of the contact steps"
+    if t.get("pinned_with_j_c"):
+        pin += f", J_c >= c on {_share(t['pinned_colliding'], t['pinned_with_j_c'])} of those"
+    if t.get("pinned_with_force"):
+        at_cap = _share(t["pinned_force_at_limit"], t["pinned_with_force"])
+        pin += f", the force at the drive's cap on {at_cap}"
+    parts = [f"{t['successes']}/{t['episodes']} succeeded", f"{t['steps']} steps", pin]
+    if "labelled_episodes" in t:
+        of = ("" if t["labelled_episodes"] == t["episodes"]
+              else f" (the {t['labelled_episodes']} runs with labels)")
+        parts.append(f"phantom: {_share(t['labelled_phantom_steps'], t['labelled_free_steps'])} of the "
+                     f"free-space steps{of}")
+        n = t["labelled_contact_labelled_steps"]
+        mean = f", mean label there {t['labelled_contact_label_sum'] / n:+.2f}" if n else ""
+        share = _share(t["labelled_contact_obstacle_steps"], t["labelled_contact_steps"])
+        parts.append(f"obstacle labels on {share} of the contact steps{of}" + mean)
     if t.get("force_values"):
-        parts.append(f"drive force at its limit: {_share(t['force_at_limit'], t['force_values'])} of the "
+        parts.append(f"drive force at its cap: {_share(t['force_at_limit'], t['force_values'])} of the "
                      f"free-space values (mean {t['force_sum'] / t['force_values']:.2f} N)")
     return "\n".join(lines) + "\n\npooled: " + "; ".join(parts)
 
 
-def _read_run(run: Path) -> tuple[list[dict[str, str]], dict[str, Any], str, dict[str, float] | None]:
-    """(steps.csv rows, summary.json, task, cost weights) of a run folder (SystemExit naming the
+def _read_run(run: Path) -> tuple[list[dict[str, str]], dict[str, Any], str, dict[str, Any] | None]:
+    """(steps.csv rows, summary.json, task, config.json) of a run folder (SystemExit naming the
     problem when it is not one)."""
     steps = run / "steps.csv"
     if not steps.is_file():
@@ -428,7 +466,7 @@ def _read_run(run: Path) -> tuple[list[dict[str, str]], dict[str, Any], str, dic
     task = summary.get("task") or (config or {}).get("config", {}).get("task")
     if not task:
         raise SystemExit(f"episode_report: {run} names no task (summary.json or config.json)")
-    return rows, summary, str(task), None if config is None else cost_weights(config)
+    return rows, summary, str(task), config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -449,10 +487,13 @@ def main(argv: list[str] | None = None) -> int:
     models: dict[str, robustness_table.Predict] = {}
     analyses, headers = [], []
     for run in args.run:
-        rows, summary, task, weights = _read_run(run)
+        rows, summary, task, config = _read_run(run)
         if not args.no_model and task not in models:
             models[task] = robustness_table.load_nominal(task)
-        analyses.append(analyse(rows, task, models.get(task), args.label_threshold, weights))
+        weights = None if config is None else cost_weights(config)
+        c = None if config is None else config.get("config", config).get("cost", {}).get("c")
+        analyses.append(analyse(rows, task, models.get(task), args.label_threshold, weights,
+                                None if c is None else float(c)))
         condition = config_variant(run, summary) or ""
         headers.append(f"{task} / {summary.get('method', '?')} / seed {summary.get('seed', '?')}"
                        f"{' / ' + condition if condition else ''} ({run})")

@@ -15,8 +15,11 @@ Per (task, condition, method), pooled over the trials' free-space transitions
 control the controller was told of): the number of ratios, their 5/25/50/75/95 % quantiles, the
 share at or below 0.5 and at or below 0.1, and the gamma that would lift the 5 % quantile's
 ratio to a label of 0.5 (``0.5 / q05``, at least the paper's 1: a gamma that also lifts every
-contact step that moves at least that share of its prediction). It reads the folders only:
-nothing is rerun.
+contact step that moves at least that share of its prediction). On a peg task it also splits the
+share at or below 0.5 by whether the transition ends with the hand's planar force on the peg
+(``x3``, ``x4``) at the force-limited drive's cap (``PegConfig.max_force_n``, as
+``scripts/episode_report.py`` counts it): the drive then has no force left for the motion. It
+reads the folders only: nothing is rerun.
 """
 
 from __future__ import annotations
@@ -36,27 +39,51 @@ _HERE = Path(__file__).resolve().parent
 _SPEC = importlib.util.spec_from_file_location("robustness_table", _HERE / "robustness_table.py")
 robustness_table = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(robustness_table)
+_SPEC_ER = importlib.util.spec_from_file_location("episode_report", _HERE / "episode_report.py")
+episode_report = importlib.util.module_from_spec(_SPEC_ER)
+_SPEC_ER.loader.exec_module(episode_report)
 
 #: the quantiles reported (%)
 QUANTILES = (5, 25, 50, 75, 95)
 
 
+#: one trial's ratios (R,) and, on a peg task, whether each transition ends with the drive at
+#: its force cap (R,) bool (``None`` elsewhere)
+Trial = tuple[np.ndarray, "np.ndarray | None"]
+
+
+def _at_cap(rows: Sequence[dict[str, str]], task: str, idx: np.ndarray) -> np.ndarray | None:
+    """Whether the transitions from rows ``idx`` end with a force axis at the drive's cap (peg)."""
+    cols = episode_report.PEG_FORCE_COLUMNS
+    if not task.startswith("peg") or not rows or any(k not in rows[0] for k in cols):
+        return None
+    from online_gpis.tasks.peg.config import PegConfig
+
+    f = np.abs(np.array([[float(rows[i + 1][k]) for k in cols] for i in idx]).reshape(len(idx), len(cols)))
+    return (f >= PegConfig().max_force_n - 1e-3).any(axis=1)
+
+
 def ratios_by_condition(sources: Sequence[str | Path], methods: Sequence[str] | None = None,
                         models: dict[str, robustness_table.Predict] | None = None,
-                        seeds: range | None = None) -> dict[tuple[str, str, str], list[np.ndarray]]:
-    """``(task, condition, method) -> [ratios (R,) of each trial]`` from sweep folders (each
-    trial's ``steps.csv``); ``methods`` keeps those methods only, ``seeds`` those seeds.
+                        seeds: range | None = None) -> dict[tuple[str, str, str], list[Trial]]:
+    """``(task, condition, method) -> [each trial's ratios and force-cap flags]`` (:data:`Trial`)
+    from sweep folders (each trial's ``steps.csv``); ``methods`` keeps those methods only, ``seeds``
+    those seeds.
 
     Raises:
-        ValueError: a source is not a folder.
+        ValueError: a source is not a folder, a method of ``methods`` is in none of them, or a
+            (task, condition, method, seed) comes twice.
     """
     models = {} if models is None else models
-    out: dict[tuple[str, str, str], list[np.ndarray]] = {}
+    out: dict[tuple[str, str, str], list[Trial]] = {}
+    seen: dict[tuple[str, str, str, int], Path] = {}
+    present: set[str] = set()
     for src in map(Path, sources):
         if not src.is_dir():
             raise ValueError(f"{src} is not a results folder (the ratios need each trial's steps.csv)")
         for row in gather([src]):
             method, task = str(row["method"]), str(row["task"])
+            present.add(method)
             if methods is not None and method not in methods:
                 continue
             if seeds is not None and int(row["seed"]) not in seeds:
@@ -64,19 +91,33 @@ def ratios_by_condition(sources: Sequence[str | Path], methods: Sequence[str] | 
             steps = src / str(row.get("dir", "")) / "steps.csv"
             if not row.get("dir") or not steps.is_file():
                 continue
+            key = (task, row_variant(row) or robustness_table.NOMINAL, method)
+            trial = (*key, int(row["seed"]))
+            if trial in seen:
+                raise ValueError(f"trial {trial} comes from {seen[trial]} and {src}")
+            seen[trial] = src
             if task not in models:
                 models[task] = robustness_table.load_nominal(task)
             rows = list(csv.DictReader(steps.open()))
-            r = robustness_table.motion_ratios(rows, models[task], robustness_table.components(task))
-            key = (task, row_variant(row) or robustness_table.NOMINAL, method)
-            out.setdefault(key, []).append(r)
+            n = robustness_table.components(task)
+            idx, ratio = robustness_table.motion_ratio_matrix(rows, models[task], n)  # (F,), (F, n)
+            ok = ~np.isnan(ratio)
+            cap = _at_cap(rows, task, idx)
+            out.setdefault(key, []).append(
+                (ratio[ok], None if cap is None else np.broadcast_to(cap[:, None], ratio.shape)[ok]))
+    unknown = sorted(set(methods or ()) - present)
+    if unknown:
+        raise ValueError(f"no trial of method(s) {', '.join(unknown)}; the sources hold "
+                         f"{', '.join(sorted(present)) or 'none'}")
     return out
 
 
-def summarise(ratios: Sequence[np.ndarray]) -> dict[str, Any]:
-    """The pooled statistics of the module doc for one group's trials."""
-    r = np.concatenate([np.asarray(x, dtype=float) for x in ratios]) if ratios else np.zeros(0)
-    out: dict[str, Any] = {"trials": len(ratios), "n": int(r.size)}
+def summarise(trials: Sequence[Trial | np.ndarray]) -> dict[str, Any]:
+    """The pooled statistics of the module doc for one group's trials (each a :data:`Trial` or
+    its ratios alone)."""
+    pairs = [t if isinstance(t, tuple) else (t, None) for t in trials]
+    r = np.concatenate([np.asarray(x, dtype=float) for x, _ in pairs]) if pairs else np.zeros(0)
+    out: dict[str, Any] = {"trials": len(pairs), "n": int(r.size)}
     if not r.size:
         return out
     q = np.percentile(r, QUANTILES)
@@ -84,23 +125,39 @@ def summarise(ratios: Sequence[np.ndarray]) -> dict[str, Any]:
     out["le_half"] = float((r <= 0.5).mean())
     out["le_tenth"] = float((r <= 0.1).mean())
     out["gamma_q05"] = max(1.0, float(0.5 / q[0])) if q[0] > 0 else float("inf")
+    if pairs and all(c is not None for _, c in pairs):
+        cap = np.concatenate([np.asarray(c, dtype=bool) for _, c in pairs])
+        out["at_cap"] = int(cap.sum())
+        out["le_half_at_cap"] = float((r[cap] <= 0.5).mean()) if cap.any() else None
+        out["le_half_below_cap"] = float((r[~cap] <= 0.5).mean()) if (~cap).any() else None
     return out
 
 
-def markdown(groups: dict[tuple[str, str, str], list[np.ndarray]]) -> str:
+def _split(s: dict[str, Any]) -> str:
+    """The r <= 0.5 share at the force cap and below it ("-" without the peg's force)."""
+    if "at_cap" not in s:
+        return "-"
+    below = s["n"] - s["at_cap"]
+    at = "-" if s["le_half_at_cap"] is None else f"{100 * s['le_half_at_cap']:.1f} % of {s['at_cap']}"
+    rest = "-" if s["le_half_below_cap"] is None else f"{100 * s['le_half_below_cap']:.1f} % of {below}"
+    return f"{at} / {rest}"
+
+
+def markdown(groups: dict[tuple[str, str, str], list[Trial]]) -> str:
     """One table: a row per (task, condition, method), the nominal condition first."""
     head = ("| task | condition | method | trials | free transitions | r: 5 / 25 / 50 / 75 / 95 % "
-            "| r <= 0.5 | r <= 0.1 | gamma for q05 |")
-    lines = [head, "|---|---|---|---:|---:|---|---:|---:|---:|"]
+            "| r <= 0.5 | r <= 0.1 | gamma for q05 | r <= 0.5: force at the cap / below it |")
+    lines = [head, "|---|---|---|---:|---:|---|---:|---:|---:|---|"]
     order = sorted(groups, key=lambda k: (k[0], k[1] != robustness_table.NOMINAL, k[1], k[2]))
     for task, cond, method in order:
         s = summarise(groups[(task, cond, method)])
         if not s["n"]:
-            lines.append(f"| {task} | {cond} | {method} | {s['trials']} | 0 | - | - | - | - |")
+            lines.append(f"| {task} | {cond} | {method} | {s['trials']} | 0 | - | - | - | - | - |")
             continue
         qs = " / ".join(f"{s[f'q{p:02d}']:.2f}" for p in QUANTILES)
         lines.append(f"| {task} | {cond} | {method} | {s['trials']} | {s['n']} | {qs} | "
-                     f"{100 * s['le_half']:.1f} % | {100 * s['le_tenth']:.1f} % | {s['gamma_q05']:.1f} |")
+                     f"{100 * s['le_half']:.1f} % | {100 * s['le_tenth']:.1f} % | {s['gamma_q05']:.1f} | "
+                     f"{_split(s)} |")
     return "\n".join(lines) + "\n"
 
 

@@ -78,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     method_b = args.method if args.method_b is None else args.method_b
 
     def pick(src: str, method: str, variant: str) -> dict[int, dict]:
-        return pick_variant(gather([s for s in src.split(",") if s]), args.task, method, variant, src)
+        try:
+            rows = gather([s for s in src.split(",") if s])
+        except (OSError, ValueError) as e:  # a missing source, or one that is not a results file
+            raise SystemExit(f"paired_seeds: {e}") from None
+        return pick_variant(rows, args.task, method, variant, src)
 
     a, b = pick(args.a, args.method, args.variant_a), pick(args.b, method_b, args.variant_b)
     stats = paired(a, b)

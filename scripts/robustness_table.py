@@ -127,17 +127,26 @@ def one_step_error_matrix(rows: Sequence[dict[str, str]], predict: Predict,
     return idx, np.linalg.norm(nxt - pred, axis=-1)
 
 
-def motion_ratios(rows: Sequence[dict[str, str]], predict: Predict, n_components: int,
-                  min_pred_disp: float = 1e-6) -> np.ndarray:
+def motion_ratio_matrix(rows: Sequence[dict[str, str]], predict: Predict, n_components: int,
+                        min_pred_disp: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 2's ratio without gamma on a run's free-space transitions (:func:`free_transitions`):
-    the observed displacement over the predicted one, ``|x_t+1 - x_t| / |f(x_t, u) - x_t|``, per
-    component where the prediction moves more than ``min_pred_disp`` (m), as one array. 1 where
-    the world does what the model says; a label ``min(gamma r, 1)`` at or below 0.5 (a
-    predicted point at or below 0) needs ``r <= 0.5 / gamma``."""
-    _, x_t, nxt, pred = free_transitions(rows, predict, n_components)
+    ``(rows (F,), ratios (F, n_components))``, the observed displacement over the predicted one,
+    ``|x_t+1 - x_t| / |f(x_t, u) - x_t|``, NaN where the prediction moves ``min_pred_disp`` (m)
+    or less (0/0). 1 where the world does what the model says; a label ``min(gamma r, 1)`` at or
+    below 0.5 (a predicted point at or below 0) needs ``r <= 0.5 / gamma``."""
+    idx, x_t, nxt, pred = free_transitions(rows, predict, n_components)
     d_pred = np.linalg.norm(pred - x_t, axis=-1)
     moving = d_pred > min_pred_disp
-    return np.linalg.norm(nxt - x_t, axis=-1)[moving] / d_pred[moving]
+    ratio = np.full(d_pred.shape, np.nan)
+    ratio[moving] = np.linalg.norm(nxt - x_t, axis=-1)[moving] / d_pred[moving]
+    return idx, ratio
+
+
+def motion_ratios(rows: Sequence[dict[str, str]], predict: Predict, n_components: int,
+                  min_pred_disp: float = 1e-6) -> np.ndarray:
+    """:func:`motion_ratio_matrix`'s ratios where defined, as one array (R,)."""
+    r = motion_ratio_matrix(rows, predict, n_components, min_pred_disp)[1].ravel()
+    return r[~np.isnan(r)]
 
 
 def one_step_errors(rows: Sequence[dict[str, str]], predict: Predict, n_components: int) -> np.ndarray:

@@ -174,20 +174,44 @@ def test_pinned_contact_steps_and_the_drive_at_its_force_limit() -> None:
     # steps 3 and 4: in contact, and the hand does not move (held against a wall)
     for t in (2, 3):
         rows[t].update({k: rows[1][k] for k in ("x0", "x1", "x2")})
-    for r, f in zip(rows, [3.0, 10.0, 10.0, 10.0, 10.0, 9.5], strict=True):
-        r.update(x3=repr(f), x4=repr(-f / 2))
-    a = er.analyse(rows, "peg-t", None)
+    j_c = [0, 1000, 999.9998, 500, 0, 0]
+    for r, f, jc in zip(rows, [3.0, 10.0, 10.0, 10.0, 10.0, 9.5], j_c, strict=True):
+        r.update(x3=repr(f), x4=repr(-f / 2), cost_J_c=repr(float(jc)))
+    a = er.analyse(rows, "peg-t", None, collision_c=1000.0)
     assert (a["pinned_steps"], a["longest_pinned"]) == (2, 2)
     assert np.flatnonzero(a["pinned"]).tolist() == [2, 3]
+    assert a["pinned_colliding"] == 1  # step 3's J_c is c (float32 rounding); step 4's 500 is not
+    assert a["pinned_force_at_limit"] == 2  # x3 = 10 N on both
     # free steps 1 and 6 (5 follows contact): x3 3 and 9.5, x4 1.5 and 4.75: none at 10 N
     assert (a["force_values"], a["force_at_limit"]) == (4, 0)
+    assert a["force_sum"] == pytest.approx(3.0 + 1.5 + 9.5 + 4.75)
     rows[5].update(x3="-10.0")
     assert er.analyse(rows, "peg-t", None)["force_at_limit"] == 1  # |x3| = the limit
+    assert er.analyse(rows, "peg-t", None)["pinned_colliding"] is None  # no c: not counted
     text = er.report(a)
-    assert "pinned: 2 of the 3 contact steps moved less than 0.1 mm, longest stretch 2 steps" in text
-    assert a["force_sum"] == pytest.approx(3.0 + 1.5 + 9.5 + 4.75)
-    assert "drive force at its limit: 0 of 4 free-space values (0.0 %; x3, x4; mean 4.69 N)" in text
-    assert er._drive_force_limit(rows, "rope", np.ones(6, dtype=bool)) == {}  # the peg's state only
+    assert ("pinned: 2 of the 3 contact steps moved less than 0.1 mm, longest stretch 2 steps; "
+            "J_c >= c on 1 of them; the force at the drive's cap on 2") in text
+    assert "drive force at its cap: 0 of 4 free-space values (0.0 %; x3, x4; mean 4.69 N)" in text
+    assert er._drive_force_limit(rows, "rope", np.ones(6, dtype=bool), np.ones(6, dtype=bool)) == {}
+
+
+def test_a_step_that_leaves_contact_unmoved_is_not_pinned() -> None:
+    # steps 2-3 in contact, step 4 out of it: the hand stays put from 2 to 3 and from 3 to 4
+    rows = _rows([0, 1, 1, 0], [1.0] * 4)
+    for t in (2, 3):
+        rows[t].update({k: rows[1][k] for k in ("x0", "x1", "x2")})
+    assert np.flatnonzero(er.analyse(rows, "peg-t", None)["pinned"]).tolist() == [2]
+
+
+def _write_run(run: Path, rows: list[dict], method: str, seed: int) -> str:
+    run.mkdir()
+    with (run / "steps.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (run / "summary.json").write_text(json.dumps({"task": "peg-t", "method": method, "seed": seed}))
+    (run / "config.json").write_text(json.dumps({"config": {"task": "peg-t", "cost": {"c": 1000.0}}}))
+    return str(run)
 
 
 def test_several_runs_give_a_line_each_and_the_pooled_totals(
@@ -195,22 +219,34 @@ def test_several_runs_give_a_line_each_and_the_pooled_totals(
 ) -> None:
     runs = []
     for i, contact in enumerate(([0, 1, 1, 0], [0, 0, 0, 0])):
-        run = tmp_path / f"seed-{i}"
-        run.mkdir()
         rows = _rows(contact, [1.0, -1.0, 0.5, -0.5])
-        with (run / "steps.csv").open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-        (run / "summary.json").write_text(json.dumps({"task": "peg-t", "method": "gpis", "seed": i}))
-        runs.append(str(run))
+        for r, f in zip(rows, [2.0, 10.0, 10.0, 4.0], strict=True):
+            r.update(x3=repr(f), x4="1.0", cost_J_c="1000.0")
+        runs.append(_write_run(tmp_path / f"seed-{i}", rows, "gpis", i))
+    # a run without labels (TAMPC): its steps count, its free steps not among the labelled ones
+    tampc = [{k: v for k, v in r.items() if k != "min_label"} for r in _rows([0, 0, 1, 1], [1.0] * 4)]
+    for r in tampc[2:]:
+        r.update({k: tampc[1][k] for k in ("x0", "x1", "x2")})
+    runs.append(_write_run(tmp_path / "tampc", tampc, "tampc", 0))
     assert er.main([*runs, "--no-model"]) == 0
     out = capsys.readouterr().out
     assert f"| {runs[0]} | success | 4 | 2 | 0 | 0 (1) | -0.25 | 49.0 |" in out
     assert f"| {runs[1]} | success | 4 | 0 | 0 | 2 (4) | - | 49.0 |" in out
-    # free steps: seed 0's step 1, seed 1's four; obstacle labels on seed 1's steps 2 and 4
-    assert ("pooled: 2/2 succeeded; 8 steps; pinned: 0 of 2 (0.0 %) of the contact steps; "
-            "phantom: 2 of 5 (40.0 %) of the free-space steps") in out
+    assert f"| {runs[2]} | success | 4 | 2 | 2 | - | - | 49.0 |" in out
+    # pinned: the TAMPC run's steps 3 and 4 (no J_c there: not among the J_c counts' steps);
+    # labelled free steps: seed 0's step 1, seed 1's four (obstacle labels on its steps 2, 4);
+    # contact steps with labels: seed 0's 2 and 3 (labels -1 and 0.5); the force: seed 0's free
+    # step (2 N, 1 N), seed 1's four (x3 2, 10, 10, 4 N; x4 1 N) and TAMPC's two (0 N): 33 N / 14
+    assert out.rstrip().endswith(
+        "pooled: 3/3 succeeded; 12 steps; pinned: 2 of 4 (50.0 %) of the contact steps, the force at "
+        "the drive's cap on 0 of 2 (0.0 %); phantom: 2 of 5 (40.0 %) of the free-space steps (the 2 "
+        "runs with labels); obstacle labels on 1 of 2 (50.0 %) of the contact steps (the 2 runs with "
+        "labels), mean label there -0.25; drive force at its cap: 2 of 14 (14.3 %) of the free-space "
+        "values (mean 2.36 N)")
     with pytest.raises(SystemExit, match="give one run folder"):
         er.main([*runs, "--no-model", "--figure", str(tmp_path / "f.png")])
     assert er.pooled([]) == {"episodes": 0, "successes": 0}
+    (tmp_path / "bare").mkdir()
+    (tmp_path / "bare" / "steps.csv").write_text((tmp_path / "tampc" / "steps.csv").read_text())
+    with pytest.raises(SystemExit, match="names no task"):
+        er.main([str(tmp_path / "bare"), "--no-model"])

@@ -70,3 +70,5 @@ def test_a_side_of_several_sweeps_pools_their_seeds(tmp_path: Path, capsys: pyte
     out = capsys.readouterr().out
     assert "4 common seeds" in out and "| 3 | success in 103 | failure in 153 |" in out
     assert "only A 3, only B 0: McNemar exact p = 0.25" in out
+    with pytest.raises(SystemExit, match="no such results folder"):
+        paired.main([f"{a1},{tmp_path / 'missing'}", str(b), "--task", "peg-t", "--method", "gpis"])
