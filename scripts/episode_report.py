@@ -150,6 +150,17 @@ def tampc_modes(rows: Sequence[dict[str, str]]) -> dict[str, Any] | None:
     }
 
 
+def peg_forces(rows: Sequence[dict[str, str]], task: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """On a peg task, |force| per step and axis (T, 2) N of :data:`PEG_FORCE_COLUMNS` and whether
+    each is at the drive's cap (at or above ``PegConfig.max_force_n`` - 1 mN); ``None`` elsewhere."""
+    if not task.startswith("peg") or not rows or any(k not in rows[0] for k in PEG_FORCE_COLUMNS):
+        return None
+    from online_gpis.tasks.peg.config import PegConfig
+
+    f = np.abs(np.stack([_col(rows, k) for k in PEG_FORCE_COLUMNS], axis=1))  # (T, 2)
+    return f, f >= PegConfig().max_force_n - 1e-3
+
+
 def _drive_force_limit(rows: Sequence[dict[str, str]], task: str, free: np.ndarray,
                        pinned: np.ndarray) -> dict[str, int | float]:
     """On a peg task, from the force of :data:`PEG_FORCE_COLUMNS` (|value| per axis, at the cap
@@ -157,12 +168,10 @@ def _drive_force_limit(rows: Sequence[dict[str, str]], task: str, free: np.ndarr
     ``free`` steps, ``force_values``), how many are at the cap (``force_at_limit``) and their sum
     (``force_sum``, N), and the ``pinned`` steps with an axis at the cap
     (``pinned_force_at_limit``); ``{}`` elsewhere."""
-    if not task.startswith("peg") or not rows or any(k not in rows[0] for k in PEG_FORCE_COLUMNS):
+    forces = peg_forces(rows, task)
+    if forces is None:
         return {}
-    from online_gpis.tasks.peg.config import PegConfig
-
-    f = np.abs(np.stack([_col(rows, k) for k in PEG_FORCE_COLUMNS], axis=1))  # (T, 2)
-    at = f >= PegConfig().max_force_n - 1e-3
+    f, at = forces
     return {"force_values": int(f[free].size), "force_at_limit": int(at[free].sum()),
             "force_sum": float(f[free].sum()), "pinned_force_at_limit": int(at[pinned].any(axis=1).sum())}
 

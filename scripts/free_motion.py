@@ -53,14 +53,10 @@ Trial = tuple[np.ndarray, "np.ndarray | None"]
 
 
 def _at_cap(rows: Sequence[dict[str, str]], task: str, idx: np.ndarray) -> np.ndarray | None:
-    """Whether the transitions from rows ``idx`` end with a force axis at the drive's cap (peg)."""
-    cols = episode_report.PEG_FORCE_COLUMNS
-    if not task.startswith("peg") or not rows or any(k not in rows[0] for k in cols):
-        return None
-    from online_gpis.tasks.peg.config import PegConfig
-
-    f = np.abs(np.array([[float(rows[i + 1][k]) for k in cols] for i in idx]).reshape(len(idx), len(cols)))
-    return (f >= PegConfig().max_force_n - 1e-3).any(axis=1)
+    """Whether the transitions from rows ``idx`` end with a force axis at the drive's cap (peg;
+    ``episode_report.peg_forces``), ``None`` elsewhere."""
+    forces = episode_report.peg_forces(rows, task)
+    return None if forces is None else forces[1][np.asarray(idx) + 1].any(axis=1)
 
 
 def ratios_by_condition(sources: Sequence[str | Path], methods: Sequence[str] | None = None,
