@@ -37,6 +37,11 @@ force-limited drive caps near ``PegConfig.max_force_n`` per axis: on free-space 
 an axis is at or above the cap (the drag then takes all the force the drive has), and on
 pinned steps, the same.
 
+On the rope it also reads how far the tools fell behind their command (``info_track_error_m``,
+steps above :data:`TOOL_LAG_M`): an arm held back by the caught rope, or pressing on the hook
+itself. Runs made before ``info_robot_hook_contact`` existed do not record the robot's own hook
+contacts; ``scripts/replay_contacts.py`` replays them.
+
 It prints the outcome, the contact history, those three, and the robot's clipping counts, then
 a timeline in blocks of ``--block`` steps. Given several run folders, it prints one line per
 episode instead, and the totals pooled over them. ``--figure`` draws the distance, contact,
@@ -69,6 +74,10 @@ LOST_M = 0.03
 
 #: a contact step in which no component moved farther than this is *pinned* (m)
 PINNED_M = 1e-4
+
+#: a rope tool farther than this from its command (``info_track_error_m``) lags it (m): the
+#: arm is held back, by the caught rope or by the hook itself
+TOOL_LAG_M = 0.05
 
 #: the peg state's planar force of the hand on the peg (``x3``, ``x4``, N): at
 #: ``PegConfig.max_force_n`` (the drive's cap per axis; the measured force can exceed it by a
@@ -231,6 +240,17 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
     j_c = _col(rows, "cost_J_c") if rows and "cost_J_c" in rows[0] else None
     pinned_colliding = (None if j_c is None or collision_c is None or collision_c <= 0
                         else int((pinned & (j_c >= (1 - 1e-6) * collision_c)).sum()))  # float32 means
+    lag = _col(rows, "info_track_error_m") if rows and "info_track_error_m" in rows[0] else None
+    robot = (_col(rows, "info_robot_hook_contact", 0.0) > 0
+             if rows and "info_robot_hook_contact" in rows[0] else None)
+    tools: dict[str, Any] = {}
+    if lag is not None:
+        lagging = lag > TOOL_LAG_M
+        tools = {"tool_lag": lag, "tool_lag_steps": int(lagging.sum()),
+                 "tool_lag_with_contact": int((lagging & contact).sum()),
+                 "tool_lag_max_m": float(np.nanmax(lag))}
+    if robot is not None:
+        tools["robot_contact_steps"] = int(robot.sum())
     distance = _col(rows, "distance")
     far = int(np.nanargmax(distance)) if T and not np.isnan(distance).all() else None
     out: dict[str, Any] = {
@@ -247,6 +267,7 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
         "longest_pinned": max((n_ for _, n_ in pinned_runs), default=0),
         "pinned_colliding": pinned_colliding,
         **force,
+        **tools,
         "first_contact": int(t[contact_runs[0][0]]) if contact_runs else None,
         "longest_contact": max((n_ for _, n_ in contact_runs), default=0),
         "contact_stretches": len(contact_runs),
@@ -312,6 +333,13 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
                      f"{a['track_lost_steps']} steps above {_mm(LOST_M)}; events other than ok: {ev}")
     else:
         lines.append("tracker: - (the simulator's state)")
+    if "tool_lag_steps" in a:
+        robot = ("; robot on the hook: " + str(a["robot_contact_steps"]) + " steps"
+                 if "robot_contact_steps" in a else
+                 "; the robot's own hook contacts are not recorded (scripts/replay_contacts.py)")
+        lines.append(f"tools more than {100 * TOOL_LAG_M:.0f} cm behind their command: {a['tool_lag_steps']} "
+                     f"steps ({a['tool_lag_with_contact']} with the rope on the hook), largest "
+                     f"{100 * a['tool_lag_max_m']:.1f} cm{robot}")
     if "model_mean_m" in a:
         lines.append(f"nominal model, free space: one-step error {_mm(a['model_mean_m'])} mean, "
                      f"{_mm(a['model_max_m'])} max over {a['model_transitions']} transitions")
@@ -333,8 +361,11 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
     if a["clipped"]:
         lines.append("clipped steps: " + ", ".join(f"{k} {v}" for k, v in a["clipped"].items()))
     cost_head = "".join(f" {_term(k)} |" for k in costs)
+    lag = a.get("tool_lag")
+    lag_head = "" if lag is None else f" tool lag > {100 * TOOL_LAG_M:.0f} cm |"
     lines += ["", "| steps | contact | phantom (free steps) | distance at end (cm) | tracker (mm) "
-              "| model error (mm) |" + cost_head, "|---|---:|---:|---:|---:|---:|" + "---:|" * len(costs)]
+              "| model error (mm) |" + lag_head + cost_head,
+              "|---|---:|---:|---:|---:|---:|" + "---:|" * (len(costs) + (lag is not None))]
     for s in range(0, a["steps"], block):
         sl = slice(s, min(s + block, a["steps"]))
         fr = a["free"][sl]
@@ -344,6 +375,7 @@ def report(a: dict[str, Any], block: int = 50, header: str = "") -> str:
         me = "-" if np.isnan(me).all() else f"{1e3 * np.nanmean(me):.1f}"
         lines.append(f"| {int(a['t'][sl][0])}-{int(a['t'][sl][-1])} | {int(a['contact'][sl].sum())} | {ph} "
                      f"| {100 * a['distance'][sl][-1]:.1f} | {tr} | {me} |"
+                     + ("" if lag is None else f" {int((lag[sl] > TOOL_LAG_M).sum())} |")
                      + "".join(f" {_mean(v[sl])} |" for v in costs.values()))
     return "\n".join(lines)
 
@@ -393,7 +425,8 @@ def plot(a: dict[str, Any], path: Path, title: str = "") -> Path:
 #: the totals :func:`pooled` sums over episodes; those of :data:`LABEL_KEYS` over the episodes
 #: whose method records labels only (a TAMPC folder's free steps have no label to count)
 POOLED_KEYS = ("steps", "contact_steps", "pinned_steps", "pinned_colliding", "force_values",
-               "force_at_limit", "force_sum", "pinned_force_at_limit")
+               "force_at_limit", "force_sum", "pinned_force_at_limit", "tool_lag_steps",
+               "tool_lag_with_contact", "robot_contact_steps")
 LABEL_KEYS = ("free_steps", "phantom_steps", "contact_steps", "contact_obstacle_steps",
               "contact_label_sum", "contact_labelled_steps")
 
@@ -453,6 +486,11 @@ def summary_table(analyses: Sequence[dict[str, Any]], labels: Sequence[str]) -> 
         mean = f", mean label there {t['labelled_contact_label_sum'] / n:+.2f}" if n else ""
         share = _share(t["labelled_contact_obstacle_steps"], t["labelled_contact_steps"])
         parts.append(f"obstacle labels on {share} of the contact steps{of}" + mean)
+    if "tool_lag_steps" in t:
+        parts.append(f"tools more than {100 * TOOL_LAG_M:.0f} cm behind their command on "
+                     f"{t['tool_lag_steps']} steps ({t['tool_lag_with_contact']} with the rope on the hook)"
+                     + (f", robot on the hook on {t['robot_contact_steps']}"
+                        if "robot_contact_steps" in t else ""))
     if t.get("force_values"):
         parts.append(f"drive force at its cap: {_share(t['force_at_limit'], t['force_values'])} of the "
                      f"free-space values (mean {t['force_sum'] / t['force_values']:.2f} N)")

@@ -250,3 +250,32 @@ def test_several_runs_give_a_line_each_and_the_pooled_totals(
     (tmp_path / "bare" / "steps.csv").write_text((tmp_path / "tampc" / "steps.csv").read_text())
     with pytest.raises(SystemExit, match="names no task"):
         er.main([str(tmp_path / "bare"), "--no-model"])
+
+
+def test_tools_behind_their_command_and_the_robot_on_the_hook() -> None:
+    """The rope's tool lag (info_track_error_m above TOOL_LAG_M) is counted, with the steps the
+    rope was on the hook; a run that records info_robot_hook_contact also gets the robot's."""
+    contact = [0, 0, 0, 1, 1, 0]
+    rows = _rows(contact, [1.0] * 6)
+    for r, lag in zip(rows, [0.01, 0.02, 0.3, 0.5, 0.04, 0.2], strict=True):
+        r["info_track_error_m"] = repr(lag)
+    a = er.analyse(rows, "peg-t", None)
+    assert (a["tool_lag_steps"], a["tool_lag_with_contact"], a["tool_lag_max_m"]) == (3, 1, 0.5)
+    assert "robot_contact_steps" not in a
+    text = er.report(a, block=3)
+    assert ("tools more than 5 cm behind their command: 3 steps (1 with the rope on the hook), largest "
+            "50.0 cm; the robot's own hook contacts are not recorded") in text
+    assert "| tool lag > 5 cm |" in text
+    assert [ln.rsplit("|", 2)[-2].strip() for ln in text.splitlines() if ln.startswith(("| 1-3", "| 4-6"))] \
+        == ["1", "2"]
+    for r, on in zip(rows, [0, 0, 1, 1, 0, 1], strict=True):
+        r["info_robot_hook_contact"] = str(on)
+    b = er.analyse(rows, "peg-t", None)
+    assert b["robot_contact_steps"] == 3 and "robot on the hook: 3 steps" in er.report(b)
+    # pooled: lag counts summed, the robot's only over the runs that record it
+    t = er.pooled([a, b])
+    assert (t["tool_lag_steps"], t["tool_lag_with_contact"], t["robot_contact_steps"]) == (6, 2, 3)
+    assert "tools more than 5 cm behind their command on 6 steps (2 with the rope on the hook), robot " \
+        "on the hook on 3" in er.summary_table([a, b], ["a", "b"])
+    # a run without the column (the peg's) reports nothing of it
+    assert "tool_lag_steps" not in er.analyse(_rows(contact, [1.0] * 6), "peg-t", None)

@@ -39,8 +39,9 @@ def test_spaces_reset_and_determinism(env):
     assert obs.shape == (81,) and obs.dtype == np.float64 and env.observation_space.contains(obs)
     assert env.action_space.shape == (6,) and np.allclose(env.action_space.high, 0.02)
     for key in ("success", "distance", "in_contact", "grippers", "ik_clipped", "ik_error_m",
-                "u_clipped", "max_stretch"):
+                "u_clipped", "max_stretch", "robot_hook_contact"):
         assert key in info
+    assert not info["robot_hook_contact"] and env.hook_contacts() == []  # the settled start
     assert info["grippers"].shape == (2, 3)
     np.testing.assert_allclose(obs[75:].reshape(2, 3), info["grippers"])
     # settled start: tools near y +-0.3, the rope hanging between them under the hook
@@ -76,6 +77,8 @@ def test_straight_lift_is_caught_by_the_hook(env):
         best = min(best, info["distance"])
         stretch = max(stretch, info["max_stretch"])
         contact |= info["in_contact"]
+        if info["in_contact"]:  # the rope's contacts, as hook_contacts names them
+            assert any(who == "rope" for who, _ in env.hook_contacts())
         assert not terminated
     assert contact and best > 0.1
     arm_bottom = cfg.arm_pos[2] - cfg.arm_half[2]
@@ -127,6 +130,11 @@ def test_the_robot_collides_with_the_hook(collide):
         robot_other = [p for p in pairs if (set(p) & robot) and not (set(p) & hook)]
         assert bool(robot_hook) == collide, pairs
         assert not robot_other
+        # the env's own reading of the same contacts (info["robot_hook_contact"], hook_contacts)
+        assert e.robot_hook_contact() == collide and not e.rope_hook_contact()
+        touching = e.hook_contacts()
+        assert all(who.startswith("robot/left/") for who, _ in touching) and bool(touching) == collide
+        assert {h for _, h in touching} <= {"hook/pole", "hook/arm", "hook/tip", "hook/tip_lower"}
     finally:
         e.close()
 

@@ -38,7 +38,15 @@ from online_gpis.sim_checks import raise_mujoco_warnings
 from online_gpis.tasks.rope import scene
 from online_gpis.tasks.rope.config import RopeConfig
 from online_gpis.tasks.rope.depth_noise import apply_depth_noise
-from online_gpis.tasks.rope.robot import SIDES, DualArmIK, add_robot, joint_names, tool_body, tool_site
+from online_gpis.tasks.rope.robot import (
+    SIDES,
+    DualArmIK,
+    add_robot,
+    joint_names,
+    robot_geom_ids,
+    tool_body,
+    tool_site,
+)
 
 NU = 6  # action: left then right tool displacement (m)
 
@@ -101,6 +109,8 @@ class RopeEnv(gym.Env):
         # ids, resolved once
         m = self.model
         self.ids = scene.RopeIds.from_model(m, cfg.n_links)
+        self._is_robot_geom = np.zeros(m.ngeom, dtype=bool)  # (ngeom,) lookup
+        self._is_robot_geom[robot_geom_ids(m)] = True
         jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names()]
         self._robot_qadr = m.jnt_qposadr[jids].copy()  # (16,)
         self._robot_dadr = m.jnt_dofadr[jids].copy()  # (16,)
@@ -291,6 +301,38 @@ class RopeEnv(gym.Env):
         rope, hook = self.ids.is_rope_geom, self.ids.is_hook_geom
         return bool(((rope[g[:, 0]] & hook[g[:, 1]]) | (rope[g[:, 1]] & hook[g[:, 0]])).any())
 
+    def robot_hook_contact(self) -> bool:
+        """Whether any robot geom (an arm, a hand, a tool) touches the hook.
+
+        The arms cannot pass through the hook (``RobotConfig.collide_with_hook``); one pressed
+        against it stalls, its tool falls behind the command (``info["track_error_m"]``) and the
+        rope stops following the plan's ``u`` without touching the hook itself.
+        """
+        d = self.data
+        if d.ncon == 0:
+            return False
+        g = d.contact.geom[: d.ncon]  # (ncon, 2)
+        robot, hook = self._is_robot_geom, self.ids.is_hook_geom
+        return bool(((robot[g[:, 0]] & hook[g[:, 1]]) | (robot[g[:, 1]] & hook[g[:, 0]])).any())
+
+    def hook_contacts(self) -> list[tuple[str, str]]:
+        """The current contacts with the hook, as (what touches it, hook geom) name pairs.
+
+        What touches it is ``"rope"`` for a rope link, else the touching geom's body name
+        (``"robot/left/link5"``); a pair appears once however many contact points it has.
+        """
+        d, m = self.data, self.model
+        out: set[tuple[str, str]] = set()
+        hook = self.ids.is_hook_geom
+        for a, b in d.contact.geom[: d.ncon]:
+            if hook[a] == hook[b]:
+                continue
+            h, other = (a, b) if hook[a] else (b, a)
+            who = ("rope" if self.ids.is_rope_geom[other] else
+                   str(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[other]))))
+            out.add((who, str(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(h)))))
+        return sorted(out)
+
     def max_stretch(self, links: np.ndarray | None = None, tools: np.ndarray | None = None) -> float:
         """Largest relative stretch of the held chain tool - link centres - tool.
 
@@ -319,6 +361,7 @@ class RopeEnv(gym.Env):
             "success": dist <= self.goal_radius,
             "distance": dist,
             "in_contact": self.rope_hook_contact(),
+            "robot_hook_contact": self.robot_hook_contact(),
             "grippers": tools,
             "commanded": self._p_cmd.copy(),
             "track_error_m": float(np.linalg.norm(tools - self._p_cmd, axis=1).max()),

@@ -1,0 +1,141 @@
+"""Which parts of the robot and the rope touched the hook, step by step, in finished rope runs.
+
+    python scripts/replay_contacts.py results/robust_rope_mass2_b/rope/gpis/seed-007
+    python scripts/replay_contacts.py results/robust_rope_fric03*/rope/gpis/seed-00[367] --block 100
+
+The run folder records the rope's contacts with the hook (``in_contact``) but, in runs made
+before ``info["robot_hook_contact"]``, not the robot's: an arm pressed against the hook stalls,
+its tool falls behind the command (``info_track_error_m``), and the rope stops following the
+plan while touching nothing. This replays each run's recorded actions open loop
+(:func:`online_gpis.tasks.rope.replay.replay_hook_contacts`; it checks every state against
+the recorded one and stops, naming the step, where they part: replay on the machine that made
+the run) and prints, per run, the robot's and the rope's contact steps with the hook, which
+part touched which hook geom, and the tools' lag behind their command, then a timeline in
+blocks of ``--block`` steps; several runs also get one line each and the pooled totals.
+It writes nothing; a replay costs the episode's physics (about a minute for 500 steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from online_gpis.config import ConfigError
+from online_gpis.tasks.rope.replay import HookContacts, ReplayDiverged, replay_hook_contacts
+
+#: a tool farther than this from its command counts as lagging (m)
+LAG_M = 0.05
+
+
+def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of True in ``mask`` (T,) as (first index, length)."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(int(s), int(e - s)) for s, e in zip(starts, ends, strict=True)]
+
+
+def summarise(c: HookContacts, lag_m: float = LAG_M) -> dict:
+    """The totals of one replay: contact steps, stretches, parts, tool lag."""
+    runs = _stretches(c.robot_hook)
+    lag = c.tool_lag > lag_m
+    parts = Counter(p for step, on in zip(c.touching, c.robot_hook, strict=True) if on
+                    for p in step if p[0] != "rope")
+    return {
+        "steps": len(c.t), "robot_steps": int(c.robot_hook.sum()), "rope_steps": int(c.rope_hook.sum()),
+        "both_steps": int((c.robot_hook & c.rope_hook).sum()),
+        "robot_stretches": len(runs), "longest_robot": max((n for _, n in runs), default=0),
+        "first_robot": int(c.t[runs[0][0]]) if runs else None,
+        "lag_steps": int(lag.sum()), "lag_with_robot": int((lag & c.robot_hook).sum()),
+        "lag_with_rope_only": int((lag & c.rope_hook & ~c.robot_hook).sum()),
+        "max_lag_m": float(c.tool_lag.max()) if len(c.t) else 0.0, "parts": parts,
+        "max_deviation": c.max_deviation,
+    }
+
+
+def report(c: HookContacts, block: int, lag_m: float = LAG_M) -> str:
+    s = summarise(c, lag_m)
+    first = "" if s["first_robot"] is None else (
+        f" in {s['robot_stretches']} stretch(es), first at step {s['first_robot']}, "
+        f"longest {s['longest_robot']}")
+    lines = [
+        f"replayed {s['steps']} steps (largest state deviation from the record {s['max_deviation']:.2g} m)",
+        f"robot on the hook: {s['robot_steps']} steps{first}",
+        f"rope on the hook: {s['rope_steps']} steps ({s['both_steps']} of them with the robot on it too)",
+        f"tool more than {100 * lag_m:.0f} cm behind its command: {s['lag_steps']} steps "
+        f"({s['lag_with_robot']} with the robot on the hook, {s['lag_with_rope_only']} with only the "
+        f"rope on it); largest lag {100 * s['max_lag_m']:.1f} cm",
+    ]
+    if s["parts"]:
+        lines.append("robot parts on the hook (steps): "
+                     + ", ".join(f"{who} on {geom} {n}" for (who, geom), n in s["parts"].most_common()))
+    lines += ["", "| steps | robot on hook | rope on hook | tool lag > "
+              f"{100 * lag_m:.0f} cm | largest lag (cm) |", "|---|---:|---:|---:|---:|"]
+    for i in range(0, len(c.t), block):
+        sl = slice(i, i + block)
+        lines.append(f"| {c.t[i]}-{c.t[sl][-1]} | {int(c.robot_hook[sl].sum())} | "
+                     f"{int(c.rope_hook[sl].sum())} | {int((c.tool_lag[sl] > lag_m).sum())} | "
+                     f"{100 * c.tool_lag[sl].max():.1f} |")
+    return "\n".join(lines)
+
+
+def _label(run: Path) -> str:
+    try:
+        conf = json.loads((run / "config.json").read_text())["config"]
+        return f"{conf['task']} / {conf['method']} / seed {conf['seed']}"
+    except (OSError, ValueError, KeyError):
+        return str(run)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="rope run folders (config.json, steps.csv)")
+    ap.add_argument("--block", type=int, default=50, help="timeline block, steps (default 50)")
+    ap.add_argument("--lag", type=float, default=LAG_M, help=f"tool lag threshold, m (default {LAG_M})")
+    ap.add_argument("--tol", type=float, default=1e-9, help="largest state deviation accepted, m")
+    args = ap.parse_args(argv)
+    if args.block < 1 or not args.lag > 0 or not args.tol >= 0:
+        ap.error("--block must be >= 1, --lag > 0 and --tol >= 0")
+    from tqdm.auto import tqdm
+
+    done: list[tuple[Path, dict]] = []
+    for run in args.runs:
+        bar = tqdm(total=None, desc=f"replay {run}", leave=False, file=sys.stderr)
+
+        def tick(k: int, total: int, bar=bar) -> None:
+            bar.total = total
+            bar.update(1)
+
+        try:
+            c = replay_hook_contacts(run, tol=args.tol, progress=tick)
+        except (ConfigError, ReplayDiverged) as e:
+            bar.close()
+            raise SystemExit(f"error: {e}") from None
+        bar.close()
+        if len(args.runs) == 1:
+            print(f"{_label(run)} ({run})")
+            print(report(c, args.block, args.lag))
+        done.append((run, summarise(c, args.lag)))
+    if len(done) > 1:
+        print("| run | steps | robot on hook | longest | rope on hook | tool lag steps (robot on hook) "
+              "| largest lag (cm) |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+        for run, s in done:
+            print(f"| {run} | {s['steps']} | {s['robot_steps']} | {s['longest_robot']} | {s['rope_steps']} | "
+                  f"{s['lag_steps']} ({s['lag_with_robot']}) | {100 * s['max_lag_m']:.1f} |")
+        tot = {k: sum(s[k] for _, s in done) for k in ("steps", "robot_steps", "rope_steps", "lag_steps",
+                                                        "lag_with_robot")}
+        with_robot = sum(s["robot_steps"] > 0 for _, s in done)
+        print(f"\npooled: {len(done)} runs, {with_robot} with the robot on the hook; {tot['steps']} steps; "
+              f"robot on the hook {tot['robot_steps']}, rope on the hook {tot['rope_steps']}; tool lag > "
+              f"{100 * args.lag:.0f} cm {tot['lag_steps']} ({tot['lag_with_robot']} with the robot on the "
+              "hook)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,129 @@
+"""Replay a rope run's recorded actions open loop, to read what its ``steps.csv`` does not hold.
+
+A rope episode is deterministic given its config and seed: the controller's actions (``u0`` ..
+``u5``, written with ``repr``) fed back to a fresh :class:`~online_gpis.tasks.rope.env.RopeEnv`
+give the same physics, step for step, on the machine and code that made the run (the camera's
+noise and lost frames draw from their own generator and do not touch the physics). The replay
+checks that: every step's state must match the recorded ``x*`` to ``tol``, or it stops with a
+:class:`ReplayDiverged` naming the step (another CPU model rounds differently; other code is other
+physics).
+
+What it adds: the contacts with the hook of each step, the robot's included. Runs recorded
+before ``info["robot_hook_contact"]`` existed hold only the rope's (``in_contact``); an arm
+pressed against the hook shows there only as its tool lagging its command
+(``info_track_error_m``).
+
+>>> r = replay_hook_contacts("results/robust_rope_mass2_b/rope/gpis/seed-007")
+>>> int(r.robot_hook.sum()), r.touching[300]
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from online_gpis.config import ConfigError
+
+
+class ReplayDiverged(RuntimeError):
+    """The replayed states left the recorded ones (another machine or other physics code)."""
+
+
+@dataclass
+class HookContacts:
+    """Per-step contact truth of a replayed rope episode; T steps, in the order of ``steps.csv``.
+
+    Attributes:
+        t: (T,) the recorded step numbers.
+        rope_hook: (T,) bool, any rope link on the hook (equals the recorded ``in_contact``).
+        robot_hook: (T,) bool, any robot geom on the hook.
+        touching: T lists of (what touches the hook, hook geom) names
+            (:meth:`RopeEnv.hook_contacts`).
+        tool_lag: (T,) m, the farther tool's distance from its command (``info["track_error_m"]``).
+        max_deviation: the largest |replayed - recorded| state component over the episode (m).
+    """
+
+    t: np.ndarray
+    rope_hook: np.ndarray
+    robot_hook: np.ndarray
+    touching: list[list[tuple[str, str]]]
+    tool_lag: np.ndarray
+    max_deviation: float
+
+
+def _read_run(run_dir: Path) -> tuple[dict, list[dict[str, str]]]:
+    conf, steps = run_dir / "config.json", run_dir / "steps.csv"
+    for f in (conf, steps):
+        if not f.is_file():
+            raise ConfigError(f"{run_dir}: no {f.name} (not a finished run folder)")
+    config = json.loads(conf.read_text())
+    task = config.get("config", {}).get("task")
+    if task != "rope":
+        raise ConfigError(f"{run_dir}: a {task!r} run; only rope runs replay")
+    with steps.open() as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows or any(f"u{i}" not in rows[0] for i in range(6)):
+        raise ConfigError(f"{run_dir}: steps.csv holds no actions u0..u5")
+    return config, rows
+
+
+def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
+                         progress: Callable[[int, int], None] | None = None) -> HookContacts:
+    """Replay ``run_dir``'s actions and read the hook's contacts after every step.
+
+    Args:
+        run_dir: a rope run folder (``config.json``, ``steps.csv``).
+        tol: the largest state deviation (m) accepted before :class:`ReplayDiverged`.
+        progress: called as ``progress(step_index, T)`` after each step.
+
+    Raises:
+        ConfigError: not a rope run folder, or its config does not load here.
+        ReplayDiverged: a replayed state is more than ``tol`` from the recorded one.
+    """
+    from online_gpis.config import from_dict
+    from online_gpis.experiments.run import RunConfig
+    from online_gpis.tasks.rope.env import RopeEnv
+    from online_gpis.tasks.rope.room import rope_config
+
+    run_dir = Path(run_dir)
+    config, rows = _read_run(run_dir)
+    try:
+        cfg = from_dict(RunConfig, config["config"])
+        env = RopeEnv(rope_config(cfg))
+    except (ValueError, TypeError, KeyError) as e:
+        raise ConfigError(f"{run_dir}: its config does not build here: {e}") from e
+    T = len(rows)
+    rope_hook = np.zeros(T, dtype=bool)
+    robot_hook = np.zeros(T, dtype=bool)
+    lag = np.zeros(T)
+    touching: list[list[tuple[str, str]]] = []
+    worst = 0.0
+    try:
+        env.reset(seed=cfg.seed)
+        for k, r in enumerate(rows):
+            u = np.array([float(r[f"u{i}"]) for i in range(6)])
+            obs, _, _, _, info = env.step(u)
+            recorded = np.array([float(r[f"x{i}"]) for i in range(env.nx)])
+            dev = float(np.abs(obs - recorded).max())
+            worst = max(worst, dev)
+            if not dev <= tol:
+                raise ReplayDiverged(
+                    f"{run_dir}: the replay left the recorded states at step {r['t']} by {dev:.3g} m "
+                    f"(tolerance {tol:g}); replay on the machine and code that made the run "
+                    f"(config.json: commit {config.get('git_sha')}, started {config.get('started')})"
+                )
+            rope_hook[k] = info["in_contact"]
+            robot_hook[k] = env.robot_hook_contact()
+            lag[k] = info["track_error_m"]
+            touching.append(env.hook_contacts())
+            if progress is not None:
+                progress(k, T)
+    finally:
+        env.close()
+    t = np.array([int(r["t"]) for r in rows])
+    return HookContacts(t, rope_hook, robot_hook, touching, lag, worst)

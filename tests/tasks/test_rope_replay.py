@@ -1,0 +1,122 @@
+"""Replaying a rope run's actions (tasks/rope/replay.py, scripts/replay_contacts.py)."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+pytest.importorskip("mujoco")
+
+from online_gpis.config import ConfigError, to_dict  # noqa: E402
+from online_gpis.experiments.run import make_config  # noqa: E402
+from online_gpis.tasks.rope.env import RopeEnv  # noqa: E402
+from online_gpis.tasks.rope.replay import ReplayDiverged, replay_hook_contacts  # noqa: E402
+from online_gpis.tasks.rope.room import rope_config  # noqa: E402
+
+_SPEC = importlib.util.spec_from_file_location(
+    "replay_contacts", Path(__file__).resolve().parents[2] / "scripts" / "replay_contacts.py"
+)
+rc = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(rc)
+
+#: the left tool over the hook's arm and then down onto it (the rope catches on the hook first)
+WAYPOINTS = ([0.6, 0.3, 0.95], [0.6, 0.0, 0.95], [0.75, 0.0, 0.95], [0.75, 0.0, 0.80])
+
+
+def _write_run(folder: Path, seed: int = 0) -> list[dict]:
+    """A rope run folder (config.json, steps.csv) of a scripted episode; returns its infos."""
+    cfg = make_config("rope", "gpis", seed=seed)
+    env = RopeEnv(rope_config(cfg))
+    rows, infos = [], []
+    try:
+        env.reset(seed=seed)
+        t = 0
+        for goal in WAYPOINTS:
+            for _ in range(20):
+                u = np.zeros((2, 3))
+                u[0] = np.clip(np.array(goal) - env.commanded_tools[0], -0.02, 0.02)
+                obs, _, _, _, info = env.step(u.ravel())
+                t += 1
+                infos.append(info)
+                rows.append({"t": t, **{f"x{i}": repr(float(v)) for i, v in enumerate(obs)},
+                             **{f"u{i}": repr(float(v)) for i, v in enumerate(u.ravel())},
+                             "in_contact": int(info["in_contact"]),
+                             "info_track_error_m": repr(info["track_error_m"])})
+    finally:
+        env.close()
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"config": to_dict(cfg), "git_sha": "test"}))
+    with (folder / "steps.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return infos
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> tuple[Path, list[dict]]:
+    folder = tmp_path_factory.mktemp("replay") / "seed-000"
+    return folder, _write_run(folder)
+
+
+def test_replay_reproduces_the_run_and_reads_the_robot_on_the_hook(run):
+    folder, infos = run
+    c = replay_hook_contacts(folder)
+    assert c.max_deviation == 0.0 and len(c.t) == len(infos)
+    np.testing.assert_array_equal(c.rope_hook, [i["in_contact"] for i in infos])
+    np.testing.assert_array_equal(c.robot_hook, [i["robot_hook_contact"] for i in infos])
+    np.testing.assert_array_equal(c.tool_lag, [i["track_error_m"] for i in infos])
+    # the scripted tool lands on the hook's arm: the robot's contacts are read, the rope's too
+    assert c.robot_hook[-10:].all() and not c.robot_hook[:20].any()
+    assert ("robot/left/tool", "hook/arm") in c.touching[-1]
+    assert any(("rope", "hook/arm") in step for step in c.touching)
+    # pressed on the hook, the tool lags its command by centimetres
+    assert c.tool_lag[-1] > 0.02 > c.tool_lag[:20].max()
+
+
+def test_replay_names_the_step_where_it_parts_from_the_record(run, tmp_path):
+    folder, _ = run
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "config.json").write_text((folder / "config.json").read_text())
+    rows = list(csv.DictReader((folder / "steps.csv").open()))
+    rows[9]["x5"] = repr(float(rows[9]["x5"]) + 1e-3)
+    with (bad / "steps.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with pytest.raises(ReplayDiverged, match="at step 10 by 0.001"):
+        replay_hook_contacts(bad)
+    assert replay_hook_contacts(bad, tol=2e-3).max_deviation == pytest.approx(1e-3)
+
+
+def test_replay_rejects_what_is_not_a_rope_run(tmp_path):
+    with pytest.raises(ConfigError, match="no config.json"):
+        replay_hook_contacts(tmp_path)
+    (tmp_path / "config.json").write_text(json.dumps({"config": to_dict(make_config("peg-t"))}))
+    (tmp_path / "steps.csv").write_text("t,u0\n1,0.0\n")
+    with pytest.raises(ConfigError, match="only rope runs replay"):
+        replay_hook_contacts(tmp_path)
+
+
+def test_the_script_reports_one_run_and_pools_several(run, tmp_path, capsys):
+    folder, infos = run
+    assert rc.main([str(folder), "--block", "20"]) == 0
+    out = capsys.readouterr().out
+    n_robot = sum(i["robot_hook_contact"] for i in infos)
+    assert f"robot on the hook: {n_robot} steps in 1 stretch(es)" in out
+    assert "robot/left/tool on hook/arm" in out and "| 61-80 |" in out
+    assert rc.main([str(folder), str(folder)]) == 0
+    out = capsys.readouterr().out
+    assert (f"pooled: 2 runs, 2 with the robot on the hook; {2 * len(infos)} steps; "
+            f"robot on the hook {2 * n_robot}") in out
+    with pytest.raises(SystemExit, match="no config.json"):
+        rc.main([str(tmp_path)])
