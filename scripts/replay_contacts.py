@@ -10,8 +10,9 @@ plan while touching nothing. This replays each run's recorded actions open loop
 (:func:`online_gpis.tasks.rope.replay.replay_hook_contacts`; it checks every state against
 the recorded one and stops, naming the step, where they part: replay on the machine that made
 the run) and prints, per run, the robot's and the rope's contact steps with the hook, which
-part touched which hook geom, and the tools' lag behind their command, then a timeline in
-blocks of ``--block`` steps; several runs also get one line each and the pooled totals.
+part and which rope links touched which hook geom, and the tools' lag behind their command,
+then a timeline in blocks of ``--block`` steps (with the lowest and highest rope link on the
+hook in each); several runs also get one line each and the pooled totals.
 It writes nothing; a replay costs the episode's physics (about a minute for 500 steps).
 """
 
@@ -32,6 +33,15 @@ from online_gpis.tasks.rope.replay import HookContacts, ReplayDiverged, replay_h
 LAG_M = 0.05
 
 
+#: the (rope link, hook geom) pairs listed by name, the most frequent first
+MAX_LISTED = 8
+
+
+def _link(body: str) -> int:
+    """The index of a rope link body (``"rope/link12"`` -> 12)."""
+    return int(body.rsplit("link", 1)[1])
+
+
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     """The runs of True in ``mask`` (T,) as (first index, length)."""
     edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
@@ -43,8 +53,8 @@ def summarise(c: HookContacts, lag_m: float = LAG_M) -> dict:
     """The totals of one replay: contact steps, stretches, parts, tool lag."""
     runs = _stretches(c.robot_hook)
     lag = c.tool_lag > lag_m
-    parts = Counter(p for step, on in zip(c.touching, c.robot_hook, strict=True) if on
-                    for p in step if p[0] != "rope")
+    parts = Counter(p for step in c.touching for p in step if p[0].startswith("robot/"))
+    links = Counter(p for step in c.touching for p in step if p[0].startswith("rope/"))
     return {
         "steps": len(c.t), "robot_steps": int(c.robot_hook.sum()), "rope_steps": int(c.rope_hook.sum()),
         "both_steps": int((c.robot_hook & c.rope_hook).sum()),
@@ -52,7 +62,7 @@ def summarise(c: HookContacts, lag_m: float = LAG_M) -> dict:
         "first_robot": int(c.t[runs[0][0]]) if runs else None,
         "lag_steps": int(lag.sum()), "lag_with_robot": int((lag & c.robot_hook).sum()),
         "lag_with_rope_only": int((lag & c.rope_hook & ~c.robot_hook).sum()),
-        "max_lag_m": float(c.tool_lag.max()) if len(c.t) else 0.0, "parts": parts,
+        "max_lag_m": float(c.tool_lag.max()) if len(c.t) else 0.0, "parts": parts, "links": links,
         "max_deviation": c.max_deviation,
     }
 
@@ -73,12 +83,20 @@ def report(c: HookContacts, block: int, lag_m: float = LAG_M) -> str:
     if s["parts"]:
         lines.append("robot parts on the hook (steps): "
                      + ", ".join(f"{who} on {geom} {n}" for (who, geom), n in s["parts"].most_common()))
-    lines += ["", "| steps | robot on hook | rope on hook | tool lag > "
-              f"{100 * lag_m:.0f} cm | largest lag (cm) |", "|---|---:|---:|---:|---:|"]
+    if s["links"]:
+        top = s["links"].most_common(MAX_LISTED)
+        more = len(s["links"]) - len(top)
+        lines.append("rope links on the hook (steps): "
+                     + ", ".join(f"{who.split('/')[-1]} on {geom} {n}" for (who, geom), n in top)
+                     + (f", and {more} other pairs" if more > 0 else ""))
+    lines += ["", "| steps | robot on hook | rope on hook | rope links on it | tool lag > "
+              f"{100 * lag_m:.0f} cm | largest lag (cm) |", "|---|---:|---:|---|---:|---:|"]
     for i in range(0, len(c.t), block):
         sl = slice(i, i + block)
+        on = sorted({_link(who) for step in c.touching[sl] for who, _ in step if who.startswith("rope/")})
+        span = "-" if not on else (f"{on[0]}" if on[0] == on[-1] else f"{on[0]}-{on[-1]}")
         lines.append(f"| {c.t[i]}-{c.t[sl][-1]} | {int(c.robot_hook[sl].sum())} | "
-                     f"{int(c.rope_hook[sl].sum())} | {int((c.tool_lag[sl] > lag_m).sum())} | "
+                     f"{int(c.rope_hook[sl].sum())} | {span} | {int((c.tool_lag[sl] > lag_m).sum())} | "
                      f"{100 * c.tool_lag[sl].max():.1f} |")
     return "\n".join(lines)
 

@@ -78,7 +78,7 @@ def test_straight_lift_is_caught_by_the_hook(env):
         stretch = max(stretch, info["max_stretch"])
         contact |= info["in_contact"]
         if info["in_contact"]:  # the rope's contacts, as hook_contacts names them
-            assert any(who == "rope" for who, _ in env.hook_contacts())
+            assert any(who.startswith("rope/link") for who, _ in env.hook_contacts())
         assert not terminated
     assert contact and best > 0.1
     arm_bottom = cfg.arm_pos[2] - cfg.arm_half[2]

@@ -77,7 +77,8 @@ def test_replay_reproduces_the_run_and_reads_the_robot_on_the_hook(run):
     # the scripted tool lands on the hook's arm: the robot's contacts are read, the rope's too
     assert c.robot_hook[-10:].all() and not c.robot_hook[:20].any()
     assert ("robot/left/tool", "hook/arm") in c.touching[-1]
-    assert any(("rope", "hook/arm") in step for step in c.touching)
+    rope_on_arm = [who for step in c.touching for who, geom in step if geom == "hook/arm"]
+    assert any(who.startswith("rope/link") for who in rope_on_arm)
     # pressed on the hook, the tool lags its command by centimetres
     assert c.tool_lag[-1] > 0.02 > c.tool_lag[:20].max()
 
@@ -114,6 +115,11 @@ def test_the_script_reports_one_run_and_pools_several(run, tmp_path, capsys):
     n_robot = sum(i["robot_hook_contact"] for i in infos)
     assert f"robot on the hook: {n_robot} steps in 1 stretch(es)" in out
     assert "robot/left/tool on hook/arm" in out and "| 61-80 |" in out
+    assert "rope links on the hook (steps): link" in out
+    # the timeline names the span of rope links on the hook per block ("-" where none is)
+    rows = {ln.split("|")[1].strip(): ln.split("|")[4].strip() for ln in out.splitlines()
+            if ln.startswith("| ") and "-" in ln.split("|")[1]}
+    assert rows["1-20"] == "-" and rows["61-80"] != "-"
     assert rc.main([str(folder), str(folder)]) == 0
     out = capsys.readouterr().out
     assert (f"pooled: 2 runs, 2 with the robot on the hook; {2 * len(infos)} steps; "

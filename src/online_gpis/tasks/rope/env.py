@@ -316,10 +316,11 @@ class RopeEnv(gym.Env):
         return bool(((robot[g[:, 0]] & hook[g[:, 1]]) | (robot[g[:, 1]] & hook[g[:, 0]])).any())
 
     def hook_contacts(self) -> list[tuple[str, str]]:
-        """The current contacts with the hook, as (what touches it, hook geom) name pairs.
+        """The current contacts with the hook, as (body, hook geom) name pairs, sorted.
 
-        What touches it is ``"rope"`` for a rope link, else the touching geom's body name
-        (``"robot/left/link5"``); a pair appears once however many contact points it has.
+        The body is the touching geom's: a rope link (``"rope/link12"``) or a robot part
+        (``"robot/left/link5"``, the forearm); a pair appears once however many contact points
+        it has.
         """
         d, m = self.data, self.model
         out: set[tuple[str, str]] = set()
@@ -328,9 +329,8 @@ class RopeEnv(gym.Env):
             if hook[a] == hook[b]:
                 continue
             h, other = (a, b) if hook[a] else (b, a)
-            who = ("rope" if self.ids.is_rope_geom[other] else
-                   str(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[other]))))
-            out.add((who, str(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(h)))))
+            body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[other]))
+            out.add((str(body), str(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(h)))))
         return sorted(out)
 
     def max_stretch(self, links: np.ndarray | None = None, tools: np.ndarray | None = None) -> float:
