@@ -214,7 +214,8 @@ def analyse(rows: Sequence[dict[str, str]], task: str,
     T = len(rows)
     t = _col(rows, "t")
     contact = _col(rows, "in_contact", 0.0) > 0
-    free = ~contact & ~np.concatenate([[False], contact[:-1]])
+    touching = robustness_table.in_contact(rows)  # the robot's own hook contacts too, if recorded
+    free = ~touching & ~np.concatenate([[False], touching[:-1]])
     has_labels = bool(rows) and "min_label" in rows[0]
     min_label = _col(rows, "min_label") if has_labels else np.full(T, np.nan)
     if has_labels:  # a step without an update is not counted (as robustness_table does)

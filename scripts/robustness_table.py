@@ -14,7 +14,8 @@ from the task's defaults; "nominal" for none). Per condition and method:
   u_t and the state after it, so (state of row t, u of row t+1) -> state of row t+1, both rows
   out of contact), the mean Euclidean error per component (link centre, or the peg's hand), mm;
 * the share of free-space steps labelled obstacle: steps whose transition was out of contact in
-  the simulator (``in_contact`` 0 in the step and the one before) and whose GPIS update held a
+  the simulator (``in_contact`` 0 in the step and the one before, and on the rope
+  ``info_robot_hook_contact`` 0 too where the run records it) and whose GPIS update held a
   label at or below ``--label-threshold`` (``min_label``; 0: on or inside an obstacle), and the
   same share split into the steps whose command the robot cut (workspace, IK, control bound: the
   model predicts the commanded motion, so a cut step can read as an obstacle without one) and
@@ -108,7 +109,7 @@ def free_transitions(rows: Sequence[dict[str, str]], predict: Predict, n_compone
     if len(rows) < 2:
         return np.zeros(0, dtype=int), empty, empty, empty
     x, u = _floats(rows, "x"), _floats(rows, "ua" if "ua0" in rows[0] else "u")  # (T, nx), (T, nu)
-    contact = np.array([float(r["in_contact"]) > 0 for r in rows])
+    contact = in_contact(rows)
     free = ~contact[:-1] & ~contact[1:]  # (T - 1,)
     if not free.any():
         return np.zeros(0, dtype=int), empty, empty, empty
@@ -159,6 +160,21 @@ def one_step_errors(rows: Sequence[dict[str, str]], predict: Predict, n_componen
 CLIP_COLUMNS = ("info_ik_clipped", "info_workspace_clipped", "info_u_clipped")
 
 
+#: the steps.csv columns of the simulator's contact truth: ``in_contact`` (the task's, the rope's
+#: on the hook), and where a run records it the robot's own (the rope's arms on the hook)
+CONTACT_COLUMNS = ("in_contact", "info_robot_hook_contact")
+
+
+def in_contact(rows: Sequence[dict[str, str]]) -> np.ndarray:
+    """(T,) bool: a step in contact by any of :data:`CONTACT_COLUMNS` the rows have (runs made
+    before ``info_robot_hook_contact`` existed hold ``in_contact`` only)."""
+    out = np.zeros(len(rows), dtype=bool)
+    for k in CONTACT_COLUMNS:
+        if rows and k in rows[0]:
+            out |= np.array([r[k] not in (None, "") and float(r[k]) > 0 for r in rows])
+    return out
+
+
 def clipped(row: dict[str, str]) -> bool:
     """Whether the step's command was clipped (any of :data:`CLIP_COLUMNS`)."""
     return any(row.get(k) not in (None, "") and float(row[k]) > 0 for k in CLIP_COLUMNS)
@@ -173,7 +189,7 @@ def free_space_labels(rows: Sequence[dict[str, str]], threshold: float = 0.0,
     nominal model predicts the commanded motion, so those read as obstacles without one."""
     if not rows or "min_label" not in rows[0]:
         return 0, 0
-    contact = [float(r["in_contact"]) > 0 for r in rows]
+    contact = in_contact(rows)
     labelled = free = 0
     for t, r in enumerate(rows):
         if contact[t] or (t > 0 and contact[t - 1]) or r.get("min_label") in (None, ""):

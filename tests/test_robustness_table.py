@@ -57,6 +57,19 @@ def test_free_space_obstacle_labels_count_steps_out_of_contact() -> None:
     assert rt.free_space_labels([{k: v for k, v in r.items() if k != "min_label"} for r in rows]) == (0, 0)
 
 
+def test_the_robots_own_hook_contacts_are_contact_where_recorded() -> None:
+    """info_robot_hook_contact (the rope's arms on the hook) takes a step out of free space like
+    in_contact: step 5 below, so steps 5 and 6 are no longer free; rows without the column (the
+    runs made before it) read in_contact alone."""
+    rows = _steps(1.0, [0, 0, 1, 0, 0, 0], [1.0, -0.5, -1.0, -0.2, 0.0, 0.7])
+    assert rt.in_contact(rows).tolist() == [False, False, True, False, False, False]
+    for r, on in zip(rows, [0, 0, 0, 0, 1, 0], strict=True):
+        r["info_robot_hook_contact"] = str(on)
+    assert rt.in_contact(rows).tolist() == [False, False, True, False, True, False]
+    assert rt.free_space_labels(rows) == (1, 2)  # free: 1, 2; labelled obstacle: 2
+    assert rt.one_step_errors(rows, _nominal, 1).shape == (1,)  # only 1->2 is free now
+
+
 def test_phantom_reads_the_methods_own_region() -> None:
     surface = {"region": "L0", "L": {"phantom_m3": 1.0}, "L0": {"phantom_m3": 2e-6}}
     assert rt.phantom({"surface": surface}) == pytest.approx(2.0)
