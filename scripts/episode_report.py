@@ -498,10 +498,25 @@ def summary_table(analyses: Sequence[dict[str, Any]], labels: Sequence[str]) -> 
     return "\n".join(lines) + "\n\npooled: " + "; ".join(parts)
 
 
+def _void_reason(run: Path) -> str | None:
+    """The reason of a run folder whose ``status.json`` says error (e.g. an unstable
+    simulation), else ``None``."""
+    try:
+        status = json.loads((run / "status.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(status, dict) or status.get("status", "ok") == "ok":
+        return None
+    return str(status.get("reason") or status.get("status"))
+
+
 def _read_run(run: Path) -> tuple[list[dict[str, str]], dict[str, Any], str, dict[str, Any] | None]:
     """(steps.csv rows, summary.json, task, config.json) of a run folder (SystemExit naming the
     problem when it is not one)."""
     steps = run / "steps.csv"
+    status = _void_reason(run)
+    if status is not None:
+        raise SystemExit(f"episode_report: {run} is void, its episode ended in an error: {status}")
     if not steps.is_file():
         raise SystemExit(f"episode_report: {steps} not found (a run folder has steps.csv)")
     rows = list(csv.DictReader(steps.open()))
@@ -533,8 +548,13 @@ def main(argv: list[str] | None = None) -> int:
     if len(args.run) > 1 and args.figure is not None:
         raise SystemExit("episode_report: --figure draws one episode; give one run folder")
     models: dict[str, robustness_table.Predict] = {}
-    analyses, headers = [], []
+    analyses, headers, runs = [], [], []
     for run in args.run:
+        void = _void_reason(run) if len(args.run) > 1 else None
+        if void is not None:  # several folders: a void one is named and left out of the totals
+            print(f"skipped {run}: void, its episode ended in an error: {void}")
+            continue
+        runs.append(run)
         rows, summary, task, config = _read_run(run)
         if not args.no_model and task not in models:
             models[task] = robustness_table.load_nominal(task)
@@ -546,7 +566,9 @@ def main(argv: list[str] | None = None) -> int:
         headers.append(f"{task} / {summary.get('method', '?')} / seed {summary.get('seed', '?')}"
                        f"{' / ' + condition if condition else ''} ({run})")
     if len(args.run) > 1:
-        print(summary_table(analyses, [str(r) for r in args.run]))
+        if not analyses:
+            raise SystemExit("episode_report: every run folder given is void")
+        print(summary_table(analyses, [str(r) for r in runs]))
         return 0
     print(report(analyses[0], args.block, headers[0]))
     if args.figure is not None:

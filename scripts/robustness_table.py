@@ -8,7 +8,9 @@ Sources are sweep folders (``online-gpis sweep ... --set env.<perturbation>``), 
 regenerate the tables). A trial's *condition* is its row label (the ``env.*`` settings that differ
 from the task's defaults; "nominal" for none). Per condition and method:
 
-* success with a 95 % Wilson interval, and the mean steps given success (95 % t);
+* success with a 95 % Wilson interval, and the mean steps given success (95 % t), over the trials
+  that finished (a trial whose status is error, e.g. an unstable simulation, is *void*: counted
+  beside the rate and left out of every statistic);
 * the nominal model's one-step error under the shift: the shipped MLP's prediction from each
   recorded free-space transition of the simulator's state (``x*`` columns of steps.csv; row t holds
   u_t and the state after it, so (state of row t, u of row t+1) -> state of row t+1, both rows
@@ -57,7 +59,7 @@ NOMINAL = "nominal"
 #: the per-trial columns of ``robustness_trials.csv``
 TRIAL_COLUMNS = ("task", "method", "condition", "seed", "success", "steps", "error_sum_m",
                  "error_n", "free_steps", "free_obstacle_steps", "free_clipped_steps",
-                 "free_clipped_obstacle_steps", "phantom")
+                 "free_clipped_obstacle_steps", "phantom", "status")
 #: components per task (the GPIS's: 25 rope links, the peg's hand)
 COMPONENTS = {"rope": 25}
 
@@ -226,14 +228,17 @@ def trial_record(row: dict[str, Any], folder: Path | None, predict: Predict | No
                  threshold: float) -> dict[str, Any]:
     """One trial's row of ``robustness_trials.csv`` from its summary row (and folder)."""
     task = str(row["task"])
+    status = str(row.get("status") or "ok")
+    ok = status == "ok"  # an error trial (e.g. an unstable simulation) is void: no outcome, no steps
     rec: dict[str, Any] = {
         "task": task, "method": str(row["method"]), "condition": row_variant(row) or NOMINAL,
-        "seed": int(row["seed"]), "success": bool(row["success"]) and str(row["success"]) != "False",
-        "steps": int(float(row["steps"])), "error_sum_m": "", "error_n": "", "free_steps": "",
-        "free_obstacle_steps": "", "free_clipped_steps": "", "free_clipped_obstacle_steps": "",
-        "phantom": phantom(row),
+        "seed": int(row["seed"]),
+        "success": ok and bool(row["success"]) and str(row["success"]) != "False",
+        "steps": int(float(row["steps"])) if ok else 0, "error_sum_m": "", "error_n": "",
+        "free_steps": "", "free_obstacle_steps": "", "free_clipped_steps": "",
+        "free_clipped_obstacle_steps": "", "phantom": phantom(row) if ok else None, "status": status,
     }
-    steps = folder / "steps.csv" if folder is not None else None
+    steps = folder / "steps.csv" if folder is not None and ok else None
     if steps is not None and steps.is_file():
         rows = list(csv.DictReader(steps.open()))
         if predict is not None:
@@ -281,7 +286,8 @@ def read_sources(sources: Sequence[str | Path], threshold: float = 0.0,
 
 def _typed(r: dict[str, str]) -> dict[str, Any]:
     out: dict[str, Any] = dict(r)
-    out["seed"], out["steps"] = int(r["seed"]), int(float(r["steps"]))
+    out["seed"], out["steps"] = int(r["seed"]), int(float(r["steps"] or 0))
+    out["status"] = r.get("status") or "ok"  # files written before the column: every trial ok
     out["success"] = r["success"] in ("True", "true", "1")
     out["phantom"] = float(r["phantom"]) if r.get("phantom") not in (None, "") else None
     for k in ("error_sum_m", "error_n", "free_steps", "free_obstacle_steps", "free_clipped_steps",
@@ -297,8 +303,9 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in records:
         groups.setdefault((r["task"], r["condition"], r["method"]), []).append(r)
     rows = []
-    for (task, cond, method), recs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1] != NOMINAL,
-                                                                          kv[0][1], kv[0][2])):
+    for (task, cond, method), every in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1] != NOMINAL,
+                                                                           kv[0][1], kv[0][2])):
+        recs = [r for r in every if r.get("status", "ok") == "ok"]  # void trials counted apart
         k, n = sum(r["success"] for r in recs), len(recs)
         lo, hi = wilson_interval(k, n)
         steps = [float(r["steps"]) for r in recs if r["success"]]
@@ -317,7 +324,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         split_lab = sum(float(r["free_obstacle_steps"]) for r in with_clip)
         ph = [r["phantom"] for r in recs if r["phantom"] is not None]
         pair = None
-        nominal = groups.get((task, NOMINAL, method))
+        nominal = [r for r in groups.get((task, NOMINAL, method), []) if r.get("status", "ok") == "ok"]
         if cond != NOMINAL and nominal:
             a = {int(r["seed"]): r for r in nominal}
             b = {int(r["seed"]): r for r in recs}
@@ -325,6 +332,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 pair = paired_seeds.paired(a, b)  # with McNemar's exact p
         rows.append({
             "task": task, "condition": cond, "method": method, "trials": n, "successes": k,
+            "void": len(every) - n,
             "success_lo": lo, "success_hi": hi, "steps_mean": mean, "steps_half": half,
             "error_mm": error_mm, "free_obstacle_share": share, "free_steps": free,
             "free_clipped_steps": clip_free if with_clip else None,
@@ -352,6 +360,8 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
         for r in (x for x in rows if x["task"] == task):
             succ = (f"{r['successes']}/{r['trials']} [{_num(r['success_lo'], '.2f')}, "
                     f"{_num(r['success_hi'], '.2f')}]")
+            if r.get("void"):
+                succ += f" + {r['void']} void"
             steps = _num(r["steps_mean"], ".1f") + (
                 f" ± {r['steps_half']:.1f}" if not math.isnan(r["steps_half"]) else "")
             share = "-" if r["free_obstacle_share"] is None else (
@@ -375,6 +385,11 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
             out.append(f"| {r['condition']} | {r['method']} | {succ} | {steps} | "
                        f"{_num(r['error_mm'], '.2f')} | {share} | {ph} | {vs} |")
         out.append("")
+    if any(r.get("void") for r in rows):
+        out += ["A *void* trial ended in an error (status error in its folder: for example MuJoCo "
+                "reported an unstable simulation and reset its state). It is left out of every "
+                "column, the paired comparison included; `online-gpis sweep ... --retry-errors` "
+                "runs it again.", ""]
     return "\n".join(out)
 
 

@@ -279,3 +279,29 @@ def test_tools_behind_their_command_and_the_robot_on_the_hook() -> None:
         "on the hook on 3" in er.summary_table([a, b], ["a", "b"])
     # a run without the column (the peg's) reports nothing of it
     assert "tool_lag_steps" not in er.analyse(_rows(contact, [1.0] * 6), "peg-t", None)
+
+
+def test_a_void_run_is_named_and_left_out_of_the_pooled_totals(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder whose status.json says error (no steps.csv: the simulation went unstable) is
+    refused alone with its reason, and skipped by name among several."""
+    good = tmp_path / "seed-000"
+    good.mkdir()
+    rows = _rows([0, 1, 0], [1.0, -1.0, 1.0])
+    with (good / "steps.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (good / "summary.json").write_text(json.dumps({"task": "peg-t", "method": "gpis", "seed": 0}))
+    void = tmp_path / "seed-001"
+    void.mkdir()
+    reason = {"status": "error", "reason": "UnstableSimulation: step 361"}
+    (void / "status.json").write_text(json.dumps(reason))
+    with pytest.raises(SystemExit, match="is void, its episode ended in an error: UnstableSimulation"):
+        er.main([str(void), "--no-model"])
+    assert er.main([str(good), str(void), "--no-model"]) == 0
+    out = capsys.readouterr().out
+    assert f"skipped {void}: void" in out and "pooled: 1/1 succeeded" in out
+    with pytest.raises(SystemExit, match="every run folder given is void"):
+        er.main([str(void), str(void), "--no-model"])

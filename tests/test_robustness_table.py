@@ -70,6 +70,31 @@ def test_the_robots_own_hook_contacts_are_contact_where_recorded() -> None:
     assert rt.one_step_errors(rows, _nominal, 1).shape == (1,)  # only 1->2 is free now
 
 
+def test_an_error_trial_is_void_and_left_out_of_every_statistic() -> None:
+    """A trial whose status is error (an unstable simulation: no steps, no outcome) is counted
+    as void beside the rate, out of the rate, the steps and the pairing; a robustness_trials.csv
+    written before the status column reads every trial as ok."""
+    def rec(seed: int, success: bool, variant: str = "", status: str = "ok") -> dict:
+        ok = status == "ok"
+        row = {"task": "rope", "method": "gpis", "seed": seed, "variant": variant, "status": status,
+               "success": success if ok else None, "steps": 100 + seed if ok else None}
+        return rt.trial_record(row, None, None, 0.0)
+
+    drop = "env.frame_drop_p=0.2"
+    nominal = [rec(s, True) for s in range(3)]
+    shifted = [rec(0, True, drop), rec(1, False, drop), rec(2, False, drop, status="error")]
+    assert shifted[2]["status"] == "error" and not shifted[2]["success"] and shifted[2]["steps"] == 0
+    rows = {r["condition"]: r for r in rt.summarise(nominal + shifted)}
+    r = rows[drop]
+    assert (r["trials"], r["successes"], r["void"]) == (2, 1, 1)
+    assert sorted(r["paired"]["seeds"]) == [0, 1] and r["steps_mean"] == 100.0
+    text = rt.markdown(list(rows.values()))
+    assert "1/2 [" in text and "+ 1 void" in text and "A *void* trial ended in an error" in text
+    assert rows[rt.NOMINAL]["void"] == 0
+    old = {k: "" if v is None else str(v) for k, v in nominal[0].items() if k != "status"}
+    assert rt._typed(old)["status"] == "ok"
+
+
 def test_phantom_reads_the_methods_own_region() -> None:
     surface = {"region": "L0", "L": {"phantom_m3": 1.0}, "L0": {"phantom_m3": 2e-6}}
     assert rt.phantom({"surface": surface}) == pytest.approx(2.0)
