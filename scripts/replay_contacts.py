@@ -7,7 +7,7 @@ The run folder records the rope's contacts with the hook (``in_contact``) but, i
 before ``info["robot_hook_contact"]``, not the robot's: an arm pressed against the hook stalls,
 its tool falls behind the command (``info_track_error_m``), and the rope stops following the
 plan while touching nothing. This replays each run's recorded actions open loop
-(:func:`online_gpis.tasks.rope.replay.replay_hook_contacts`; it checks every state against
+(:func:`online_gpis.experiments.rope_replay.replay_hook_contacts`; it checks every state against
 the recorded one and stops, naming the step, where they part: replay on the machine that made
 the run) and prints, per run, the robot's and the rope's contact steps with the hook, which
 part and which rope links touched which hook geom, and the tools' lag behind their command,
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from online_gpis.config import ConfigError
-from online_gpis.tasks.rope.replay import HookContacts, ReplayDiverged, replay_hook_contacts
+from online_gpis.experiments.rope_replay import HookContacts, ReplayDiverged, replay_hook_contacts
 
 #: a tool farther than this from its command counts as lagging (m)
 LAG_M = 0.05

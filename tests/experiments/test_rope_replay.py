@@ -1,4 +1,4 @@
-"""Replaying a rope run's actions (tasks/rope/replay.py, scripts/replay_contacts.py)."""
+"""Replaying a rope run's actions (experiments/rope_replay.py, scripts/replay_contacts.py)."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ import pytest  # noqa: E402
 pytest.importorskip("mujoco")
 
 from online_gpis.config import ConfigError, to_dict  # noqa: E402
+from online_gpis.experiments.rope_replay import ReplayDiverged, replay_hook_contacts  # noqa: E402
 from online_gpis.experiments.run import make_config  # noqa: E402
 from online_gpis.tasks.rope.env import RopeEnv  # noqa: E402
-from online_gpis.tasks.rope.replay import ReplayDiverged, replay_hook_contacts  # noqa: E402
 from online_gpis.tasks.rope.room import rope_config  # noqa: E402
 
 _SPEC = importlib.util.spec_from_file_location(
