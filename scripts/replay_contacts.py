@@ -13,6 +13,8 @@ the run) and prints, per run, the robot's and the rope's contact steps with the 
 part and which rope links touched which hook geom, and the tools' lag behind their command,
 then a timeline in blocks of ``--block`` steps (with the lowest and highest rope link on the
 hook in each); several runs also get one line each and the pooled totals.
+A void run (status error, no steps.csv) replays from its steps.live.jsonl up to the step that
+raised, and its report names the error.
 It writes nothing; a replay costs the episode's physics (about a minute for 500 steps).
 """
 
@@ -63,7 +65,7 @@ def summarise(c: HookContacts, lag_m: float = LAG_M) -> dict:
         "lag_steps": int(lag.sum()), "lag_with_robot": int((lag & c.robot_hook).sum()),
         "lag_with_rope_only": int((lag & c.rope_hook & ~c.robot_hook).sum()),
         "max_lag_m": float(c.tool_lag.max()) if len(c.t) else 0.0, "parts": parts, "links": links,
-        "max_deviation": c.max_deviation,
+        "max_deviation": c.max_deviation, "void": c.void is not None,
     }
 
 
@@ -72,7 +74,10 @@ def report(c: HookContacts, block: int, lag_m: float = LAG_M) -> str:
     first = "" if s["first_robot"] is None else (
         f" in {s['robot_stretches']} stretch(es), first at step {s['first_robot']}, "
         f"longest {s['longest_robot']}")
-    lines = [
+    lines = [] if c.void is None else [
+        f"void run: the step after step {c.t[-1] if len(c.t) else 0} raised ({c.void}); its action "
+        "was not recorded, so the replay ends before it"]
+    lines += [
         f"replayed {s['steps']} steps (largest state deviation from the record {s['max_deviation']:.2g} m)",
         f"robot on the hook: {s['robot_steps']} steps{first}",
         f"rope on the hook: {s['rope_steps']} steps ({s['both_steps']} of them with the robot on it too)",
@@ -111,7 +116,8 @@ def _label(run: Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("runs", nargs="+", type=Path, help="rope run folders (config.json, steps.csv)")
+    ap.add_argument("runs", nargs="+", type=Path,
+                    help="rope run folders (config.json, steps.csv; a void one: steps.live.jsonl)")
     ap.add_argument("--block", type=int, default=50, help="timeline block, steps (default 50)")
     ap.add_argument("--lag", type=float, default=LAG_M, help=f"tool lag threshold, m (default {LAG_M})")
     ap.add_argument("--tol", type=float, default=1e-9, help="largest state deviation accepted, m")
@@ -143,8 +149,10 @@ def main(argv: list[str] | None = None) -> int:
               "| largest lag (cm) |")
         print("|---|---:|---:|---:|---:|---:|---:|")
         for run, s in done:
-            print(f"| {run} | {s['steps']} | {s['robot_steps']} | {s['longest_robot']} | {s['rope_steps']} | "
-                  f"{s['lag_steps']} ({s['lag_with_robot']}) | {100 * s['max_lag_m']:.1f} |")
+            name = f"{run} (void)" if s["void"] else str(run)
+            print(f"| {name} | {s['steps']} | {s['robot_steps']} | {s['longest_robot']} | "
+                  f"{s['rope_steps']} | {s['lag_steps']} ({s['lag_with_robot']}) | "
+                  f"{100 * s['max_lag_m']:.1f} |")
         tot = {k: sum(s[k] for _, s in done) for k in ("steps", "robot_steps", "rope_steps", "lag_steps",
                                                         "lag_with_robot")}
         with_robot = sum(s["robot_steps"] > 0 for _, s in done)

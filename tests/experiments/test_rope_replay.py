@@ -126,3 +126,30 @@ def test_the_script_reports_one_run_and_pools_several(run, tmp_path, capsys):
             f"robot on the hook {2 * n_robot}") in out
     with pytest.raises(SystemExit, match="no config.json"):
         rc.main([str(tmp_path)])
+
+
+def test_a_void_run_replays_from_its_live_records_and_names_its_error(run, tmp_path, capsys):
+    folder, infos = run
+    void = tmp_path / "void"
+    void.mkdir()
+    (void / "config.json").write_text((folder / "config.json").read_text())
+    rows = list(csv.DictReader((folder / "steps.csv").open()))[:30]
+    with (void / "steps.live.jsonl").open("w") as fh:  # as run.py writes it: numbers, one row a line
+        for r in rows:
+            fh.write(json.dumps({k: (int(v) if k in ("t", "in_contact") else float(v))
+                                 for k, v in r.items()}) + "\n")
+    reason = "UnstableSimulation: step 31: MuJoCo reports an unstable simulation"
+    # without status.json saying error, the folder is a killed run, not a void one
+    with pytest.raises(ConfigError, match="no steps.csv"):
+        replay_hook_contacts(void)
+    (void / "status.json").write_text(json.dumps({"status": "error", "reason": reason}))
+    c = replay_hook_contacts(void)
+    assert c.void == reason and c.max_deviation == 0.0 and len(c.t) == 30
+    np.testing.assert_array_equal(c.robot_hook, [i["robot_hook_contact"] for i in infos[:30]])
+    assert replay_hook_contacts(folder).void is None
+    assert rc.main([str(void)]) == 0
+    out = capsys.readouterr().out
+    assert f"void run: the step after step 30 raised ({reason})" in out
+    assert "replayed 30 steps" in out
+    assert rc.main([str(void), str(folder)]) == 0
+    assert "void (void) | 30 |" in capsys.readouterr().out

@@ -13,6 +13,10 @@ before ``info["robot_hook_contact"]`` existed hold only the rope's (``in_contact
 pressed against the hook shows there only as its tool lagging its command
 (``info_track_error_m``).
 
+A *void* run (``status.json`` status error, for example an unstable simulation) has no
+``steps.csv``; its per-step records are in ``steps.live.jsonl`` up to the step that raised, and
+the replay reads those (the raising step's action was never recorded).
+
 >>> r = replay_hook_contacts("results/robust_rope_mass2_b/rope/gpis/seed-007")
 >>> int(r.robot_hook.sum()), r.touching[300]
 """
@@ -46,6 +50,7 @@ class HookContacts:
             (:meth:`RopeEnv.hook_contacts`).
         tool_lag: (T,) m, the farther tool's distance from its command (``info["track_error_m"]``).
         max_deviation: the largest |replayed - recorded| state component over the episode (m).
+        void: for a void run, the error that ended it (``status.json``'s reason); None otherwise.
     """
 
     t: np.ndarray
@@ -54,22 +59,45 @@ class HookContacts:
     touching: list[list[tuple[str, str]]]
     tool_lag: np.ndarray
     max_deviation: float
+    void: str | None = None
 
 
-def _read_run(run_dir: Path) -> tuple[dict, list[dict[str, str]]]:
-    conf, steps = run_dir / "config.json", run_dir / "steps.csv"
-    for f in (conf, steps):
-        if not f.is_file():
-            raise ConfigError(f"{run_dir}: no {f.name} (not a finished run folder)")
+def _void_reason(run_dir: Path) -> str | None:
+    """``status.json``'s reason where the run ended in an error, else None."""
+    try:
+        status = json.loads((run_dir / "status.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(status, dict) or status.get("status") != "error":
+        return None
+    return str(status.get("reason") or "error (no reason recorded)")
+
+
+def _read_run(run_dir: Path) -> tuple[dict, list[dict], str | None]:
+    """(config.json, the per-step rows, the void reason or None) of a rope run folder."""
+    conf, steps, live = run_dir / "config.json", run_dir / "steps.csv", run_dir / "steps.live.jsonl"
+    if not conf.is_file():
+        raise ConfigError(f"{run_dir}: no config.json (not a run folder)")
+    void = None if steps.is_file() else _void_reason(run_dir)
+    if not steps.is_file() and (void is None or not live.is_file()):
+        raise ConfigError(f"{run_dir}: no steps.csv (not a finished run folder, nor a void one "
+                          "with status.json and steps.live.jsonl)")
     config = json.loads(conf.read_text())
     task = config.get("config", {}).get("task")
     if task != "rope":
         raise ConfigError(f"{run_dir}: a {task!r} run; only rope runs replay")
-    with steps.open() as fh:
-        rows = list(csv.DictReader(fh))
+    name = steps.name if void is None else live.name
+    if void is None:
+        with steps.open() as fh:
+            rows: list[dict] = list(csv.DictReader(fh))
+    else:
+        try:
+            rows = [json.loads(line) for line in live.read_text().splitlines() if line.strip()]
+        except ValueError as e:
+            raise ConfigError(f"{run_dir}: {name} is damaged: {e}") from None
     if not rows or any(f"u{i}" not in rows[0] for i in range(6)):
-        raise ConfigError(f"{run_dir}: steps.csv holds no actions u0..u5")
-    return config, rows
+        raise ConfigError(f"{run_dir}: {name} holds no actions u0..u5")
+    return config, rows, void
 
 
 def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
@@ -77,7 +105,8 @@ def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
     """Replay ``run_dir``'s actions and read the hook's contacts after every step.
 
     Args:
-        run_dir: a rope run folder (``config.json``, ``steps.csv``).
+        run_dir: a rope run folder (``config.json``, ``steps.csv``), or a void one
+            (``status.json`` status error, ``steps.live.jsonl``).
         tol: the largest state deviation (m) accepted before :class:`ReplayDiverged`.
         progress: called as ``progress(step_index, T)`` after each step.
 
@@ -91,7 +120,7 @@ def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
     from online_gpis.tasks.rope.room import rope_config
 
     run_dir = Path(run_dir)
-    config, rows = _read_run(run_dir)
+    config, rows, void = _read_run(run_dir)
     try:
         cfg = from_dict(RunConfig, config["config"])
         env = RopeEnv(rope_config(cfg))
@@ -126,4 +155,4 @@ def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
     finally:
         env.close()
     t = np.array([int(r["t"]) for r in rows])
-    return HookContacts(t, rope_hook, robot_hook, touching, lag, worst)
+    return HookContacts(t, rope_hook, robot_hook, touching, lag, worst, void)
