@@ -12,7 +12,10 @@ the recorded one and stops, naming the step, where they part: replay on the mach
 the run) and prints, per run, the robot's and the rope's contact steps with the hook, which
 part and which rope links touched which hook geom, and the tools' lag behind their command,
 then a timeline in blocks of ``--block`` steps (with the lowest and highest rope link on the
-hook in each); several runs also get one line each and the pooled totals.
+hook in each); several runs also get one line each and the pooled totals. It also counts the steps
+with the rope or the robot on the hook at some of the step's physics substeps but not at its end
+(a brush the step-end record misses), and the free-space steps labelled obstacle of
+``robustness_table.py`` as the record gives them and with the replay's contacts counted.
 A void run (status error, no steps.csv) replays from its steps.live.jsonl up to the step that
 raised, and its report names the error.
 It writes nothing; a replay costs the episode's physics (about a minute for 500 steps).
@@ -21,6 +24,7 @@ It writes nothing; a replay costs the episode's physics (about a minute for 500 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from collections import Counter
@@ -29,7 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from online_gpis.config import ConfigError
-from online_gpis.experiments.rope_replay import HookContacts, ReplayDiverged, replay_hook_contacts
+from online_gpis.experiments.rope_replay import HookContacts, ReplayDiverged, read_run, replay_hook_contacts
+
+_SPEC = importlib.util.spec_from_file_location(
+    "robustness_table", Path(__file__).resolve().parent / "robustness_table.py")
+robustness_table = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(robustness_table)
 
 #: a tool farther than this from its command counts as lagging (m)
 LAG_M = 0.05
@@ -51,8 +60,19 @@ def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(s), int(e - s)) for s, e in zip(starts, ends, strict=True)]
 
 
-def summarise(c: HookContacts, lag_m: float = LAG_M) -> dict:
-    """The totals of one replay: contact steps, stretches, parts, tool lag."""
+def free_space(rows: list[dict], c: HookContacts) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The run's (free-space steps labelled obstacle, free-space steps) of ``robustness_table``,
+    as its record gives them and with the replay's contacts (the robot's, and those inside a
+    step's substeps) counted as contact; (0, 0) twice for a method without labels."""
+    replayed = [dict(r, info_robot_hook_contact=int(b), info_rope_hook_substeps=int(n),
+                     info_robot_hook_substeps=int(m))
+                for r, b, n, m in zip(rows, c.robot_hook, c.rope_substeps, c.robot_substeps, strict=True)]
+    return robustness_table.free_space_labels(rows), robustness_table.free_space_labels(replayed)
+
+
+def summarise(c: HookContacts, lag_m: float = LAG_M, rows: list[dict] | None = None) -> dict:
+    """The totals of one replay: contact steps, stretches, parts, tool lag; with the run's
+    ``rows``, also its free-space label counts (:func:`free_space`)."""
     runs = _stretches(c.robot_hook)
     lag = c.tool_lag > lag_m
     parts = Counter(p for step in c.touching for p in step if p[0].startswith("robot/"))
@@ -66,11 +86,14 @@ def summarise(c: HookContacts, lag_m: float = LAG_M) -> dict:
         "lag_with_rope_only": int((lag & c.rope_hook & ~c.robot_hook).sum()),
         "max_lag_m": float(c.tool_lag.max()) if len(c.t) else 0.0, "parts": parts, "links": links,
         "max_deviation": c.max_deviation, "void": c.void is not None,
+        "rope_inside": int(((c.rope_substeps > 0) & ~c.rope_hook).sum()),
+        "robot_inside": int(((c.robot_substeps > 0) & ~c.robot_hook).sum()),
+        "free": free_space(rows, c) if rows is not None else ((0, 0), (0, 0)),
     }
 
 
-def report(c: HookContacts, block: int, lag_m: float = LAG_M) -> str:
-    s = summarise(c, lag_m)
+def report(c: HookContacts, block: int, lag_m: float = LAG_M, rows: list[dict] | None = None) -> str:
+    s = summarise(c, lag_m, rows)
     first = "" if s["first_robot"] is None else (
         f" in {s['robot_stretches']} stretch(es), first at step {s['first_robot']}, "
         f"longest {s['longest_robot']}")
@@ -81,10 +104,17 @@ def report(c: HookContacts, block: int, lag_m: float = LAG_M) -> str:
         f"replayed {s['steps']} steps (largest state deviation from the record {s['max_deviation']:.2g} m)",
         f"robot on the hook: {s['robot_steps']} steps{first}",
         f"rope on the hook: {s['rope_steps']} steps ({s['both_steps']} of them with the robot on it too)",
+        f"on the hook inside a step (at some of its substeps) but not at its end: the rope "
+        f"{s['rope_inside']} steps, the robot {s['robot_inside']}",
         f"tool more than {100 * lag_m:.0f} cm behind its command: {s['lag_steps']} steps "
         f"({s['lag_with_robot']} with the robot on the hook, {s['lag_with_rope_only']} with only the "
         f"rope on it); largest lag {100 * s['max_lag_m']:.1f} cm",
     ]
+    (lab, free), (lab2, free2) = s["free"]
+    if free:
+        lines.append(f"free-space steps labelled obstacle (robustness_table): {lab} of {free} as recorded; "
+                     f"{lab2} of {free2} with the replay's contacts (the robot's, and inside the steps) "
+                     "counted as contact")
     if s["parts"]:
         lines.append("robot parts on the hook (steps): "
                      + ", ".join(f"{who} on {geom} {n}" for (who, geom), n in s["parts"].most_common()))
@@ -136,30 +166,38 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             c = replay_hook_contacts(run, tol=args.tol, progress=tick)
+            rows = read_run(run)[1]
         except (ConfigError, ReplayDiverged) as e:
             bar.close()
             raise SystemExit(f"error: {e}") from None
         bar.close()
         if len(args.runs) == 1:
             print(f"{_label(run)} ({run})")
-            print(report(c, args.block, args.lag))
-        done.append((run, summarise(c, args.lag)))
+            print(report(c, args.block, args.lag, rows))
+        done.append((run, summarise(c, args.lag, rows)))
     if len(done) > 1:
-        print("| run | steps | robot on hook | longest | rope on hook | tool lag steps (robot on hook) "
-              "| largest lag (cm) |")
-        print("|---|---:|---:|---:|---:|---:|---:|")
+        print("| run | steps | robot on hook | longest | rope on hook | rope inside a step only "
+              "| tool lag steps (robot on hook) | largest lag (cm) | free labelled: recorded | replayed |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for run, s in done:
             name = f"{run} (void)" if s["void"] else str(run)
+            (lab, free), (lab2, free2) = s["free"]
             print(f"| {name} | {s['steps']} | {s['robot_steps']} | {s['longest_robot']} | "
-                  f"{s['rope_steps']} | {s['lag_steps']} ({s['lag_with_robot']}) | "
-                  f"{100 * s['max_lag_m']:.1f} |")
+                  f"{s['rope_steps']} | {s['rope_inside']} | {s['lag_steps']} ({s['lag_with_robot']}) | "
+                  f"{100 * s['max_lag_m']:.1f} | {lab} of {free} | {lab2} of {free2} |")
         tot = {k: sum(s[k] for _, s in done) for k in ("steps", "robot_steps", "rope_steps", "lag_steps",
-                                                        "lag_with_robot")}
+                                                        "lag_with_robot", "rope_inside", "robot_inside")}
+        lab, free, lab2, free2 = (sum(s["free"][a][b] for _, s in done) for a in (0, 1) for b in (0, 1))
         with_robot = sum(s["robot_steps"] > 0 for _, s in done)
         print(f"\npooled: {len(done)} runs, {with_robot} with the robot on the hook; {tot['steps']} steps; "
-              f"robot on the hook {tot['robot_steps']}, rope on the hook {tot['rope_steps']}; tool lag > "
-              f"{100 * args.lag:.0f} cm {tot['lag_steps']} ({tot['lag_with_robot']} with the robot on the "
-              "hook)")
+              f"robot on the hook {tot['robot_steps']}, rope on the hook {tot['rope_steps']}; on the hook "
+              f"inside a step but not at its end: the rope {tot['rope_inside']}, the robot "
+              f"{tot['robot_inside']}; tool lag > {100 * args.lag:.0f} cm {tot['lag_steps']} "
+              f"({tot['lag_with_robot']} with the robot on the hook)")
+        if free:
+            print(f"free-space steps labelled obstacle: {lab} of {free} ({100 * lab / free:.1f} %) as "
+                  f"recorded; {lab2} of {free2} ({100 * lab2 / max(free2, 1):.1f} %) with the replay's "
+                  "contacts counted as contact")
     return 0
 
 

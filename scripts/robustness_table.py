@@ -163,13 +163,17 @@ CLIP_COLUMNS = ("info_ik_clipped", "info_workspace_clipped", "info_u_clipped")
 
 
 #: the steps.csv columns of the simulator's contact truth: ``in_contact`` (the task's, the rope's
-#: on the hook), and where a run records it the robot's own (the rope's arms on the hook)
-CONTACT_COLUMNS = ("in_contact", "info_robot_hook_contact")
+#: on the hook at the step's end), and where a run records them the robot's own (the rope task's
+#: arms on the hook) and the counts of the step's physics substeps with either on the hook
+CONTACT_COLUMNS = ("in_contact", "info_robot_hook_contact", "info_rope_hook_substeps",
+                   "info_robot_hook_substeps")
 
 
 def in_contact(rows: Sequence[dict[str, str]]) -> np.ndarray:
-    """(T,) bool: a step in contact by any of :data:`CONTACT_COLUMNS` the rows have (runs made
-    before ``info_robot_hook_contact`` existed hold ``in_contact`` only)."""
+    """(T,) bool: a step in contact by any of :data:`CONTACT_COLUMNS` the rows have: the rope or
+    the robot on the hook at the step's end, or at any of its physics substeps (runs made before
+    ``info_robot_hook_contact`` and ``info_rope_hook_substeps`` existed hold ``in_contact``
+    only, the rope at the step's end)."""
     out = np.zeros(len(rows), dtype=bool)
     for k in CONTACT_COLUMNS:
         if rows and k in rows[0]:

@@ -70,6 +70,18 @@ def test_the_robots_own_hook_contacts_are_contact_where_recorded() -> None:
     assert rt.one_step_errors(rows, _nominal, 1).shape == (1,)  # only 1->2 is free now
 
 
+def test_a_touch_inside_a_step_is_contact_where_recorded() -> None:
+    """info_rope_hook_substeps / info_robot_hook_substeps (substeps of the step on the hook) take
+    a step out of free space even when its end is clear: a brush with the hook between two step
+    ends."""
+    rows = _steps(1.0, [0, 0, 0, 0, 0, 0], [1.0, -0.5, -1.0, -0.2, 0.0, 0.7])
+    assert rt.free_space_labels(rows) == (4, 6)
+    for r, rope, robot in zip(rows, [0, 0, 7, 0, 0, 0], [0, 0, 0, 0, 0, 3], strict=True):
+        r["info_rope_hook_substeps"], r["info_robot_hook_substeps"] = str(rope), str(robot)
+    assert rt.in_contact(rows).tolist() == [False, False, True, False, False, True]
+    assert rt.free_space_labels(rows) == (2, 3)  # free: 0, 1, 4; labelled obstacle: 1, 4
+
+
 def test_an_error_trial_is_void_and_left_out_of_every_statistic() -> None:
     """A trial whose status is error (an unstable simulation: no steps, no outcome) is counted
     as void beside the rate, out of the rate, the steps and the pairing; a robustness_trials.csv

@@ -48,7 +48,7 @@ def _write_run(folder: Path, seed: int = 0) -> list[dict]:
                 infos.append(info)
                 rows.append({"t": t, **{f"x{i}": repr(float(v)) for i, v in enumerate(obs)},
                              **{f"u{i}": repr(float(v)) for i, v in enumerate(u.ravel())},
-                             "in_contact": int(info["in_contact"]),
+                             "in_contact": int(info["in_contact"]), "min_label": "-1.0",
                              "info_track_error_m": repr(info["track_error_m"])})
     finally:
         env.close()
@@ -74,6 +74,9 @@ def test_replay_reproduces_the_run_and_reads_the_robot_on_the_hook(run):
     np.testing.assert_array_equal(c.rope_hook, [i["in_contact"] for i in infos])
     np.testing.assert_array_equal(c.robot_hook, [i["robot_hook_contact"] for i in infos])
     np.testing.assert_array_equal(c.tool_lag, [i["track_error_m"] for i in infos])
+    np.testing.assert_array_equal(c.rope_substeps, [i["rope_hook_substeps"] for i in infos])
+    np.testing.assert_array_equal(c.robot_substeps, [i["robot_hook_substeps"] for i in infos])
+    assert (c.robot_substeps[c.robot_hook] > 0).all() and (c.rope_substeps[c.rope_hook] > 0).all()
     # the scripted tool lands on the hook's arm: the robot's contacts are read, the rope's too
     assert c.robot_hook[-10:].all() and not c.robot_hook[:20].any()
     assert ("robot/left/tool", "hook/arm") in c.touching[-1]
@@ -120,8 +123,19 @@ def test_the_script_reports_one_run_and_pools_several(run, tmp_path, capsys):
     rows = {ln.split("|")[1].strip(): ln.split("|")[4].strip() for ln in out.splitlines()
             if ln.startswith("| ") and "-" in ln.split("|")[1]}
     assert rows["1-20"] == "-" and rows["61-80"] != "-"
+    # every step is labelled; the record's free space holds the robot's hook steps, the replay's not
+    contact = np.array([i["in_contact"] for i in infos], dtype=bool)
+    free = sum(not contact[t] and not (t > 0 and contact[t - 1]) for t in range(len(infos)))
+    touch = contact | np.array([i["robot_hook_contact"] or i["robot_hook_substeps"] > 0
+                                or i["rope_hook_substeps"] > 0 for i in infos])
+    free2 = sum(not touch[t] and not (t > 0 and touch[t - 1]) for t in range(len(infos)))
+    assert free2 < free
+    assert (f"free-space steps labelled obstacle (robustness_table): {free} of {free} as recorded; "
+            f"{free2} of {free2} with the replay's contacts") in out
     assert rc.main([str(folder), str(folder)]) == 0
     out = capsys.readouterr().out
+    assert (f"free-space steps labelled obstacle: {2 * free} of {2 * free} (100.0 %) as recorded; "
+            f"{2 * free2} of {2 * free2} (100.0 %)") in out
     assert (f"pooled: 2 runs, 2 with the robot on the hook; {2 * len(infos)} steps; "
             f"robot on the hook {2 * n_robot}") in out
     with pytest.raises(SystemExit, match="no config.json"):

@@ -70,8 +70,9 @@ def test_action_is_clipped_and_step_returns_gym_tuple(env):
 # --------------------------------------------------------------------------- physical checks
 def test_straight_lift_is_caught_by_the_hook(env):
     cfg = env.config
-    obs, _ = env.reset(seed=0)
-    best, stretch, contact = np.inf, 0.0, False
+    obs, info = env.reset(seed=0)
+    assert info["rope_hook_substeps"] == info["robot_hook_substeps"] == 0
+    best, stretch, contact, substeps = np.inf, 0.0, False, []
     for _ in range(150):
         obs, _, terminated, _, info = env.step(np.array([0, 0, 0.01, 0, 0, 0.01]))
         best = min(best, info["distance"])
@@ -79,8 +80,15 @@ def test_straight_lift_is_caught_by_the_hook(env):
         contact |= info["in_contact"]
         if info["in_contact"]:  # the rope's contacts, as hook_contacts names them
             assert any(who.startswith("rope/link") for who, _ in env.hook_contacts())
+        # the substeps touching the hook: the step's end is its last substep
+        n = info["rope_hook_substeps"]
+        assert 0 <= n <= cfg.substeps and (n >= 1 if info["in_contact"] else n < cfg.substeps)
+        substeps.append(n)
         assert not terminated
     assert contact and best > 0.1
+    # counted per substep, not copied from the step's end: the first touch begins inside a step
+    first = next(n for n in substeps if n > 0)
+    assert 0 < first < cfg.substeps
     arm_bottom = cfg.arm_pos[2] - cfg.arm_half[2]
     assert _centre(obs)[2] < arm_bottom  # still under the arm
     assert stretch < MAX_STRETCH

@@ -8,10 +8,12 @@ checks that: every step's state must match the recorded ``x*`` to ``tol``, or it
 :class:`ReplayDiverged` naming the step (another CPU model rounds differently; other code is other
 physics).
 
-What it adds: the contacts with the hook of each step, the robot's included. Runs recorded
-before ``info["robot_hook_contact"]`` existed hold only the rope's (``in_contact``); an arm
-pressed against the hook shows there only as its tool lagging its command
-(``info_track_error_m``).
+What it adds: the contacts with the hook of each step, the robot's included, and at each of the
+step's physics substeps. Runs recorded before ``info["robot_hook_contact"]`` existed hold only
+the rope's (``in_contact``); an arm pressed against the hook shows there only as its tool lagging
+its command (``info_track_error_m``). Runs recorded before ``info["rope_hook_substeps"]`` read
+contact at the step's end only: a brush with the hook that begins and ends inside one step (50
+physics substeps of 2 ms) is not in them.
 
 A *void* run (``status.json`` status error, for example an unstable simulation) has no
 ``steps.csv``; its per-step records are in ``steps.live.jsonl`` up to the step that raised, and
@@ -49,6 +51,9 @@ class HookContacts:
         touching: T lists of (what touches the hook, hook geom) names
             (:meth:`RopeEnv.hook_contacts`).
         tool_lag: (T,) m, the farther tool's distance from its command (``info["track_error_m"]``).
+        rope_substeps: (T,) int, how many of the step's physics substeps ended with the rope on
+            the hook (``info["rope_hook_substeps"]``; ``rope_hook`` reads the step's end only).
+        robot_substeps: (T,) int, the same for the robot (``info["robot_hook_substeps"]``).
         max_deviation: the largest |replayed - recorded| state component over the episode (m).
         void: for a void run, the error that ended it (``status.json``'s reason); None otherwise.
     """
@@ -58,6 +63,8 @@ class HookContacts:
     robot_hook: np.ndarray
     touching: list[list[tuple[str, str]]]
     tool_lag: np.ndarray
+    rope_substeps: np.ndarray
+    robot_substeps: np.ndarray
     max_deviation: float
     void: str | None = None
 
@@ -73,8 +80,13 @@ def _void_reason(run_dir: Path) -> str | None:
     return str(status.get("reason") or "error (no reason recorded)")
 
 
-def _read_run(run_dir: Path) -> tuple[dict, list[dict], str | None]:
-    """(config.json, the per-step rows, the void reason or None) of a rope run folder."""
+def read_run(run_dir: str | Path) -> tuple[dict, list[dict], str | None]:
+    """(config.json, the per-step rows, the void reason or None) of a rope run folder.
+
+    The rows are ``steps.csv``'s (strings), or for a void run ``steps.live.jsonl``'s (numbers).
+    Raises ConfigError for a folder that is not a rope run's.
+    """
+    run_dir = Path(run_dir)
     conf, steps, live = run_dir / "config.json", run_dir / "steps.csv", run_dir / "steps.live.jsonl"
     if not conf.is_file():
         raise ConfigError(f"{run_dir}: no config.json (not a run folder)")
@@ -120,7 +132,7 @@ def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
     from online_gpis.tasks.rope.room import rope_config
 
     run_dir = Path(run_dir)
-    config, rows, void = _read_run(run_dir)
+    config, rows, void = read_run(run_dir)
     try:
         cfg = from_dict(RunConfig, config["config"])
         env = RopeEnv(rope_config(cfg))
@@ -130,6 +142,7 @@ def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
     rope_hook = np.zeros(T, dtype=bool)
     robot_hook = np.zeros(T, dtype=bool)
     lag = np.zeros(T)
+    substeps = np.zeros((T, 2), dtype=np.int64)
     touching: list[list[tuple[str, str]]] = []
     worst = 0.0
     try:
@@ -149,10 +162,12 @@ def replay_hook_contacts(run_dir: str | Path, tol: float = 1e-9,
             rope_hook[k] = info["in_contact"]
             robot_hook[k] = env.robot_hook_contact()
             lag[k] = info["track_error_m"]
+            substeps[k] = info["rope_hook_substeps"], info["robot_hook_substeps"]
             touching.append(env.hook_contacts())
             if progress is not None:
                 progress(k, T)
     finally:
         env.close()
     t = np.array([int(r["t"]) for r in rows])
-    return HookContacts(t, rope_hook, robot_hook, touching, lag, worst, void)
+    return HookContacts(t, rope_hook, robot_hook, touching, lag, substeps[:, 0], substeps[:, 1], worst,
+                        void)

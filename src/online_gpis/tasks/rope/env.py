@@ -125,6 +125,7 @@ class RopeEnv(gym.Env):
         self._q_cmd = self.ik.home.copy()  # (16,) joint targets
         self._p_cmd = np.zeros((2, 3))  # commanded tool positions (m)
         self._steps = 0
+        self._substep_contacts = (0, 0)  # (rope, robot): substeps of the last step touching the hook
         self._timing = {"ik_s": 0.0, "physics_s": 0.0}
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._scene_depth: np.ndarray | None = None
@@ -190,6 +191,7 @@ class RopeEnv(gym.Env):
         for _ in range(cfg.hold_steps):
             self._move(self._p_cmd)
         self._steps = 0
+        self._substep_contacts = (0, 0)
         self._frame_lost = False
         if cfg.sensor_perturbed:  # drawn after the jitter: the start is the unperturbed one
             self._sensor_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
@@ -252,9 +254,14 @@ class RopeEnv(gym.Env):
         q0, q1 = self._q_cmd, res.q
         m, d = self.model, self.data
         n = self.config.substeps
+        rope_n = robot_n = 0
         for k in range(1, n + 1):
             d.ctrl[:] = q0 + (q1 - q0) * (k / n)
             mujoco.mj_step(m, d)
+            rope_n += self.rope_hook_contact()
+            robot_n += self.robot_hook_contact()
+        # contact inside the step: a brush with the hook can begin and end between two step ends
+        self._substep_contacts = (rope_n, robot_n)
         self._timing = {"ik_s": t1 - t0, "physics_s": time.perf_counter() - t1}
         self._q_cmd = q1
         # what the joint targets really command (equal to p within the IK tolerance)
@@ -362,6 +369,8 @@ class RopeEnv(gym.Env):
             "distance": dist,
             "in_contact": self.rope_hook_contact(),
             "robot_hook_contact": self.robot_hook_contact(),
+            "rope_hook_substeps": self._substep_contacts[0],
+            "robot_hook_substeps": self._substep_contacts[1],
             "grippers": tools,
             "commanded": self._p_cmd.copy(),
             "track_error_m": float(np.linalg.norm(tools - self._p_cmd, axis=1).max()),
