@@ -105,8 +105,11 @@ def test_replay_names_the_step_where_it_parts_from_the_record(run, tmp_path):
 def test_replay_rejects_what_is_not_a_rope_run(tmp_path):
     with pytest.raises(ConfigError, match="no config.json"):
         replay_hook_contacts(tmp_path)
-    (tmp_path / "config.json").write_text(json.dumps({"config": to_dict(make_config("peg-t"))}))
     (tmp_path / "steps.csv").write_text("t,u0\n1,0.0\n")
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="config.json is damaged"):
+        replay_hook_contacts(tmp_path)
+    (tmp_path / "config.json").write_text(json.dumps({"config": to_dict(make_config("peg-t"))}))
     with pytest.raises(ConfigError, match="only rope runs replay"):
         replay_hook_contacts(tmp_path)
 

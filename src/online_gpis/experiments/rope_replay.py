@@ -94,8 +94,13 @@ def read_run(run_dir: str | Path) -> tuple[dict, list[dict], str | None]:
     if not steps.is_file() and (void is None or not live.is_file()):
         raise ConfigError(f"{run_dir}: no steps.csv (not a finished run folder, nor a void one "
                           "with status.json and steps.live.jsonl)")
-    config = json.loads(conf.read_text())
-    task = config.get("config", {}).get("task")
+    try:
+        config = json.loads(conf.read_text())
+    except ValueError as e:
+        raise ConfigError(f"{run_dir}: config.json is damaged: {e}") from None
+    if not isinstance(config, dict) or not isinstance(config.get("config"), dict):
+        raise ConfigError(f"{run_dir}: config.json holds no run config")
+    task = config["config"].get("task")
     if task != "rope":
         raise ConfigError(f"{run_dir}: a {task!r} run; only rope runs replay")
     name = steps.name if void is None else live.name
