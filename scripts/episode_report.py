@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 
+from online_gpis.experiments.records import void_reason
 from online_gpis.experiments.variants import config_variant
 
 _HERE = Path(__file__).resolve().parent
@@ -498,23 +499,11 @@ def summary_table(analyses: Sequence[dict[str, Any]], labels: Sequence[str]) -> 
     return "\n".join(lines) + "\n\npooled: " + "; ".join(parts)
 
 
-def _void_reason(run: Path) -> str | None:
-    """The reason of a run folder whose ``status.json`` says error (e.g. an unstable
-    simulation), else ``None``."""
-    try:
-        status = json.loads((run / "status.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(status, dict) or status.get("status", "ok") == "ok":
-        return None
-    return str(status.get("reason") or status.get("status"))
-
-
 def _read_run(run: Path) -> tuple[list[dict[str, str]], dict[str, Any], str, dict[str, Any] | None]:
     """(steps.csv rows, summary.json, task, config.json) of a run folder (SystemExit naming the
     problem when it is not one)."""
     steps = run / "steps.csv"
-    status = _void_reason(run)
+    status = void_reason(run)
     if status is not None:
         raise SystemExit(f"episode_report: {run} is void, its episode ended in an error: {status}")
     if not steps.is_file():
@@ -550,7 +539,7 @@ def main(argv: list[str] | None = None) -> int:
     models: dict[str, robustness_table.Predict] = {}
     analyses, headers, runs = [], [], []
     for run in args.run:
-        void = _void_reason(run) if len(args.run) > 1 else None
+        void = void_reason(run) if len(args.run) > 1 else None
         if void is not None:  # several folders: a void one is named and left out of the totals
             print(f"skipped {run}: void, its episode ended in an error: {void}")
             continue

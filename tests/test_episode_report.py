@@ -305,3 +305,21 @@ def test_a_void_run_is_named_and_left_out_of_the_pooled_totals(
     assert f"skipped {void}: void" in out and "pooled: 1/1 succeeded" in out
     with pytest.raises(SystemExit, match="every run folder given is void"):
         er.main([str(void), str(void), "--no-model"])
+
+
+def test_only_an_error_status_is_void(tmp_path) -> None:
+    """records.void_reason, shared by episode_report and the rope replay: status error (an
+    unstable simulation) is void; a folder still running, stopped by a signal, or without a
+    status is not."""
+    from online_gpis.experiments.records import void_reason
+
+    assert void_reason(tmp_path) is None
+    for status, reason in (("running", None), ("incomplete", "stopped (signal 15)")):
+        (tmp_path / "status.json").write_text(json.dumps({"status": status, "reason": reason}))
+        assert void_reason(tmp_path) is None
+    (tmp_path / "status.json").write_text("{broken")
+    assert void_reason(tmp_path) is None
+    (tmp_path / "status.json").write_text(json.dumps({"status": "error", "reason": "UnstableSimulation"}))
+    assert void_reason(tmp_path) == "UnstableSimulation"
+    (tmp_path / "status.json").write_text(json.dumps({"status": "error"}))
+    assert void_reason(tmp_path) == "error (no reason recorded)"

@@ -103,6 +103,19 @@ def write_summary(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
     return plain
 
 
+def void_reason(folder: str | Path) -> str | None:
+    """Why a run folder's episode ended in an error (its ``status.json`` says ``"error"``, e.g.
+    an unstable simulation: a *void* trial, with no ``steps.csv``); ``None`` for any other folder
+    (finished, running, or stopped by a signal: ``"incomplete"``)."""
+    try:
+        status = json.loads((Path(folder) / STATUS_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(status, dict) or status.get("status") != "error":
+        return None
+    return str(status.get("reason") or "error (no reason recorded)")
+
+
 def write_json(path: Path, data: Any) -> None:
     """Write JSON durably: temp file, fsync, rename."""
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")

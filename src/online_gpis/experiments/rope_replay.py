@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from online_gpis.config import ConfigError
+from online_gpis.experiments.records import void_reason
 
 
 class ReplayDiverged(RuntimeError):
@@ -69,17 +70,6 @@ class HookContacts:
     void: str | None = None
 
 
-def _void_reason(run_dir: Path) -> str | None:
-    """``status.json``'s reason where the run ended in an error, else None."""
-    try:
-        status = json.loads((run_dir / "status.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(status, dict) or status.get("status") != "error":
-        return None
-    return str(status.get("reason") or "error (no reason recorded)")
-
-
 def read_run(run_dir: str | Path) -> tuple[dict, list[dict], str | None]:
     """(config.json, the per-step rows, the void reason or None) of a rope run folder.
 
@@ -90,7 +80,7 @@ def read_run(run_dir: str | Path) -> tuple[dict, list[dict], str | None]:
     conf, steps, live = run_dir / "config.json", run_dir / "steps.csv", run_dir / "steps.live.jsonl"
     if not conf.is_file():
         raise ConfigError(f"{run_dir}: no config.json (not a run folder)")
-    void = None if steps.is_file() else _void_reason(run_dir)
+    void = None if steps.is_file() else void_reason(run_dir)
     if not steps.is_file() and (void is None or not live.is_file()):
         raise ConfigError(f"{run_dir}: no steps.csv (not a finished run folder, nor a void one "
                           "with status.json and steps.live.jsonl)")
